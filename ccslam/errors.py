@@ -1,0 +1,28 @@
+"""The exception hierarchy: one root, one subclass per concern.
+
+Only :mod:`ccslam.cli` turns these into messages and exit codes.
+"""
+
+
+class CcslamError(Exception):
+    """Root of every error ccslam raises on purpose."""
+
+
+class LogFormatError(CcslamError):
+    """A sensor log breaks a rule of the ``ccslam-log`` format (``FILE:LINE: rule``)."""
+
+
+class MapFormatError(CcslamError):
+    """A map or truth file breaks a rule of its format."""
+
+
+class ScenarioError(CcslamError):
+    """A scenario file is missing, malformed or inconsistent."""
+
+
+class AlignmentError(CcslamError):
+    """Maps cannot be aligned or merged as asked."""
+
+
+class PipelineError(CcslamError):
+    """A run of the two jobs cannot start or did not finish."""

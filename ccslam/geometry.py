@@ -1,0 +1,213 @@
+"""SE(2) on arrays: poses and transforms are ``(..., 3)`` rows ``[x, y, theta]``.
+
+Verbs follow gtsam's ``Pose2``: ``compose``, ``inverse``, ``between``,
+``transform_from`` (local point to the pose's parent frame) and ``transform_to``
+(the reverse). Every function broadcasts over leading axes. Frames read as
+``a_from_b``: ``compose(a_from_b, b_from_c)`` is ``a_from_c``.
+
+The convention is the format spec's (paper eqs. 1-2): a transform ``[dx, dy, theta]``
+maps a point as ``p_a = R(theta) @ p_b + [dx, dy]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(angle: ArrayLike) -> FloatArray:
+    """Wrap angles to ``(-pi, pi]``.
+
+    Parameters
+    ----------
+    angle : (...,) radians
+
+    Returns
+    -------
+    (...,) the same angles, in ``(-pi, pi]``.
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def rotation(theta: ArrayLike) -> FloatArray:
+    """Rotation matrices ``R(theta) = [[cos, -sin], [sin, cos]]``.
+
+    Parameters
+    ----------
+    theta : (...,)
+
+    Returns
+    -------
+    (..., 2, 2)
+    """
+    t = np.asarray(theta, dtype=np.float64)
+    c, s = np.cos(t), np.sin(t)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
+def compose(a_from_b: ArrayLike, b_from_c: ArrayLike) -> FloatArray:
+    """``a_from_c = a_from_b * b_from_c``.
+
+    Parameters
+    ----------
+    a_from_b, b_from_c : (..., 3), broadcast against each other.
+
+    Returns
+    -------
+    (..., 3) with the heading wrapped.
+    """
+    ab = np.asarray(a_from_b, dtype=np.float64)
+    bc = np.asarray(b_from_c, dtype=np.float64)
+    c, s = np.cos(ab[..., 2]), np.sin(ab[..., 2])
+    x = ab[..., 0] + c * bc[..., 0] - s * bc[..., 1]
+    y = ab[..., 1] + s * bc[..., 0] + c * bc[..., 1]
+    return np.stack([x, y, wrap_angle(ab[..., 2] + bc[..., 2])], axis=-1)
+
+
+def inverse(a_from_b: ArrayLike) -> FloatArray:
+    """``b_from_a``, the inverse transform.
+
+    Parameters
+    ----------
+    a_from_b : (..., 3)
+
+    Returns
+    -------
+    (..., 3)
+    """
+    ab = np.asarray(a_from_b, dtype=np.float64)
+    c, s = np.cos(ab[..., 2]), np.sin(ab[..., 2])
+    x = -(c * ab[..., 0] + s * ab[..., 1])
+    y = s * ab[..., 0] - c * ab[..., 1]
+    return np.stack([x, y, wrap_angle(-ab[..., 2])], axis=-1)
+
+
+def between(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """``inverse(a) * b``: pose ``b`` seen from pose ``a`` (gtsam ``a.between(b)``).
+
+    Parameters
+    ----------
+    a, b : (..., 3)
+
+    Returns
+    -------
+    (..., 3)
+    """
+    return compose(inverse(a), b)
+
+
+def transform_from(a_from_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
+    """Points in frame ``b`` to frame ``a``: ``R(theta) p + d`` (paper eqs. 1-2).
+
+    Parameters
+    ----------
+    a_from_b : (..., 3)
+    points_b : (..., 2), broadcast against ``a_from_b[..., :2]``.
+
+    Returns
+    -------
+    (..., 2)
+    """
+    ab = np.asarray(a_from_b, dtype=np.float64)
+    p = np.asarray(points_b, dtype=np.float64)
+    c, s = np.cos(ab[..., 2]), np.sin(ab[..., 2])
+    x = ab[..., 0] + c * p[..., 0] - s * p[..., 1]
+    y = ab[..., 1] + s * p[..., 0] + c * p[..., 1]
+    return np.stack([x, y], axis=-1)
+
+
+def transform_to(a_from_b: ArrayLike, points_a: ArrayLike) -> FloatArray:
+    """Points in frame ``a`` to frame ``b``: ``R(theta)^T (p - d)``.
+
+    Parameters
+    ----------
+    a_from_b : (..., 3)
+    points_a : (..., 2)
+
+    Returns
+    -------
+    (..., 2)
+    """
+    ab = np.asarray(a_from_b, dtype=np.float64)
+    p = np.asarray(points_a, dtype=np.float64)
+    c, s = np.cos(ab[..., 2]), np.sin(ab[..., 2])
+    dx = p[..., 0] - ab[..., 0]
+    dy = p[..., 1] - ab[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
+def range_bearing(poses: ArrayLike, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Range and bearing of points seen from poses (the sensor model without noise).
+
+    Parameters
+    ----------
+    poses : (..., 3)
+    points : (..., 2)
+
+    Returns
+    -------
+    range : (...,)
+    bearing : (...,) wrapped, relative to the pose's heading.
+    """
+    q = np.asarray(poses, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64)
+    dx = p[..., 0] - q[..., 0]
+    dy = p[..., 1] - q[..., 1]
+    return np.hypot(dx, dy), wrap_angle(np.arctan2(dy, dx) - q[..., 2])
+
+
+def point_from_range_bearing(
+    poses: ArrayLike, ranges: ArrayLike, bearings: ArrayLike
+) -> FloatArray:
+    """The point at ``range`` and ``bearing`` from each pose (inverse sensor model).
+
+    Parameters
+    ----------
+    poses : (..., 3)
+    ranges, bearings : (...,)
+
+    Returns
+    -------
+    (..., 2)
+    """
+    q = np.asarray(poses, dtype=np.float64)
+    r = np.asarray(ranges, dtype=np.float64)
+    a = q[..., 2] + np.asarray(bearings, dtype=np.float64)
+    return np.stack([q[..., 0] + r * np.cos(a), q[..., 1] + r * np.sin(a)], axis=-1)
+
+
+def motion_step(poses: ArrayLike, v: ArrayLike, w: ArrayLike, dt: ArrayLike) -> FloatArray:
+    """Drive each pose for ``dt`` at forward velocity ``v`` and turn rate ``w``.
+
+    The exact velocity motion model (Probabilistic Robotics eq. 5.9): a circular
+    arc, or a straight segment where ``|w * dt|`` is negligible.
+
+    Parameters
+    ----------
+    poses : (..., 3)
+    v, w, dt : (...,) broadcast against ``poses[..., 0]``.
+
+    Returns
+    -------
+    (..., 3) with the heading wrapped.
+    """
+    q = np.asarray(poses, dtype=np.float64)
+    v_ = np.asarray(v, dtype=np.float64)
+    w_ = np.asarray(w, dtype=np.float64)
+    dt_ = np.asarray(dt, dtype=np.float64)
+    th = q[..., 2]
+    dth = w_ * dt_
+    small = np.abs(dth) < 1e-9
+    w_safe = np.where(small, 1.0, w_)
+    # arc: v/w (sin(th + w dt) - sin th), v/w (cos th - cos(th + w dt))
+    dx_arc = v_ / w_safe * (np.sin(th + dth) - np.sin(th))
+    dy_arc = v_ / w_safe * (np.cos(th) - np.cos(th + dth))
+    mid = th + 0.5 * dth
+    dx_lin = v_ * dt_ * np.cos(mid)
+    dy_lin = v_ * dt_ * np.sin(mid)
+    x = q[..., 0] + np.where(small, dx_lin, dx_arc)
+    y = q[..., 1] + np.where(small, dy_lin, dy_arc)
+    return np.stack(np.broadcast_arrays(x, y, wrap_angle(th + dth)), axis=-1)

@@ -1,0 +1,133 @@
+"""The data ccslam passes around: sensor logs as arrays, local and global maps.
+
+Records are frozen dataclasses. A log is held column-wise (one array per field), never
+as one Python object per line: :mod:`ccslam.logio` is the only place that parses or
+writes log text, and :mod:`ccslam.mapio` the only place for map and truth files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True, slots=True)
+class MotionNoise:
+    """Standard deviations of the odometry noise: forward velocity (m/s), turn rate (rad/s)."""
+
+    sigma_v: float
+    sigma_w: float
+
+
+@dataclass(frozen=True, slots=True)
+class SensorNoise:
+    """Standard deviations of range (m) and bearing (rad) noise, landmarks and robots alike."""
+
+    sigma_range: float
+    sigma_bearing: float
+
+
+@dataclass(frozen=True, slots=True)
+class LogHeader:
+    """Line 1 of a ``ccslam-log``: the robot id and its noise model.
+
+    ``extra`` keeps every other header key (``name``, ``dataset``, ...) so that a log
+    read and written again loses nothing.
+    """
+
+    robot: int
+    motion: MotionNoise
+    sensor: SensorNoise
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotLog:
+    """One robot's sensor log, column-wise. Every time array is non-decreasing.
+
+    Attributes
+    ----------
+    header : the log's header.
+    odom_t, odom_v, odom_w : (N,) odometry: from ``odom_t[i]`` until ``odom_t[i+1]`` the
+        robot drives at ``odom_v[i]`` m/s and turns at ``odom_w[i]`` rad/s.
+    lm_t, lm_range, lm_bearing : (M,) float; lm_sig : (M,) int64 landmark sightings.
+    rb_t, rb_range, rb_bearing : (K,) float; rb_other : (K,) int64 sightings of robots.
+    source : where the log came from (a file name), for messages.
+    """
+
+    header: LogHeader
+    odom_t: FloatArray
+    odom_v: FloatArray
+    odom_w: FloatArray
+    lm_t: FloatArray
+    lm_sig: IntArray
+    lm_range: FloatArray
+    lm_bearing: FloatArray
+    rb_t: FloatArray
+    rb_other: IntArray
+    rb_range: FloatArray
+    rb_bearing: FloatArray
+    source: str = "<memory>"
+
+    @property
+    def robot(self) -> int:
+        return self.header.robot
+
+    def time_span(self) -> tuple[float, float] | None:
+        """First and last record time, or ``None`` for a log with only a header."""
+        ts = [a for a in (self.odom_t, self.lm_t, self.rb_t) if a.size]
+        if not ts:
+            return None
+        return float(min(a[0] for a in ts)), float(max(a[-1] for a in ts))
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSightings:
+    """A robot's sightings of other robots, with its own pose at each.
+
+    Attributes
+    ----------
+    t, range, bearing : (K,) float; other : (K,) int64 the robot seen.
+    pose : (K, 3) the observer's pose at ``t`` in its own local frame (from its chosen
+        particle), which the rendezvous alignment needs.
+    """
+
+    t: FloatArray
+    other: IntArray
+    range: FloatArray
+    bearing: FloatArray
+    pose: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class LocalMap:
+    """One robot's map in its own local frame: the result of job 1 for that robot.
+
+    Attributes
+    ----------
+    robot : the robot's id.
+    sig : (L,) int64 landmark signatures, sorted ascending, unique.
+    mean : (L, 2) landmark positions.
+    cov : (L, 2, 2) landmark covariances, symmetric positive definite.
+    trajectory : (T, 4) rows ``[t, x, y, theta]`` in the local frame, times ascending.
+    sightings : the robot sightings of the log and the poses at them.
+    log_weight : what job 1's reducer compares: the log marginal likelihood of the island
+        that produced this map (see :func:`ccslam.fastslam2.run_island`).
+    counts : filter statistics (``steps``, ``observations``, ``resamplings``, ...).
+    """
+
+    robot: int
+    sig: IntArray
+    mean: FloatArray
+    cov: FloatArray
+    trajectory: FloatArray
+    sightings: RobotSightings
+    log_weight: float
+    counts: Mapping[str, int] = field(default_factory=dict)
