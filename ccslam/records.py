@@ -131,3 +131,84 @@ class LocalMap:
     sightings: RobotSightings
     log_weight: float
     counts: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotTruth:
+    """A simulated robot's true path in the world frame.
+
+    Attributes
+    ----------
+    start : (3,) the true pose at the first record of its log.
+    trajectory : (T, 4) rows ``[t, x, y, theta]``.
+    """
+
+    start: FloatArray
+    trajectory: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    """Ground truth of a simulation (``truth.json``), world frame.
+
+    Attributes
+    ----------
+    sig : (L,) int64 landmark signatures; xy : (L, 2) their positions.
+    robots : robot id to its true path.
+    """
+
+    sig: IntArray
+    xy: FloatArray
+    robots: Mapping[int, RobotTruth]
+
+
+@dataclass(frozen=True, slots=True)
+class Placement:
+    """Where one robot's local frame sits in the global frame, and how that was found.
+
+    Attributes
+    ----------
+    robot : the robot placed.
+    method : ``"master"``, ``"ransac"``, ``"rendezvous"`` or ``"unaligned"`` (format spec).
+    transform : (3,) ``global_from_robot``, or ``None`` when unaligned.
+    cov : (3, 3) covariance of ``transform`` (zero for the master), or ``None``.
+    overlap : signatures shared with the map it was aligned against (``None`` for the
+        master).
+    via : the robot whose map it was aligned against (``None`` for the master and the
+        unaligned); ``path`` the robots from it to the master, itself first.
+    reason : why this method (and why not the other, after a fallback).
+    """
+
+    robot: int
+    method: str
+    transform: FloatArray | None
+    cov: FloatArray | None
+    overlap: int | None
+    via: int | None = None
+    path: tuple[int, ...] = ()
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class GlobalMap:
+    """The merged map in the master's frame (``global_map.json``).
+
+    Attributes
+    ----------
+    master : the master robot's id.
+    sig : (L,) int64, sorted; mean : (L, 2); cov : (L, 2, 2).
+    robots : for each landmark, the sorted ids of the robots whose local maps held it.
+    placements : robot id to its placement; every robot of the run is here.
+    trajectories : robot id to its ``(T, 4)`` trajectory in the global frame (aligned
+        robots only).
+    conflicts : same-signature pairs that failed the Mahalanobis gate.
+    """
+
+    master: int
+    sig: IntArray
+    mean: FloatArray
+    cov: FloatArray
+    robots: tuple[tuple[int, ...], ...]
+    placements: Mapping[int, Placement]
+    trajectories: Mapping[int, FloatArray]
+    conflicts: int = 0
