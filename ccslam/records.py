@@ -121,6 +121,7 @@ class LocalMap:
     log_weight : what job 1's reducer compares: the log marginal likelihood of the island
         that produced this map (see :func:`ccslam.fastslam2.run_island`).
     counts : filter statistics (``steps``, ``observations``, ``resamplings``, ...).
+    sensor : the log header's sensor noise, which the rendezvous alignment needs.
     """
 
     robot: int
@@ -131,6 +132,7 @@ class LocalMap:
     sightings: RobotSightings
     log_weight: float
     counts: Mapping[str, int] = field(default_factory=dict)
+    sensor: SensorNoise | None = None
 
 
 @dataclass(frozen=True, slots=True)
