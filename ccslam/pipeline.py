@@ -84,7 +84,9 @@ def parse_manifest_line(line: str) -> ManifestEntry:
         raise PipelineError(f"manifest numbers must be integers >= 0: {line!r}")
     if d["robot"] < 1 or d["particles"] < 1 or not isinstance(d["log"], str):
         raise PipelineError(f"manifest needs robot >= 1, particles >= 1, a log name: {line!r}")
-    return ManifestEntry(*ints, log=d["log"])
+    return ManifestEntry(
+        robot=d["robot"], task=d["task"], particles=d["particles"], seed=d["seed"], log=d["log"]
+    )
 
 
 def task_rng(seed: int, *ids: int) -> np.random.Generator:
