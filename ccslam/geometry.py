@@ -29,7 +29,11 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     (...,) the same angles, in ``(-pi, pi]``.
     """
     a = np.asarray(angle, dtype=np.float64)
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    # np.mod rounds up to 2 pi for an angle just above pi: that angle is pi, not -pi
+    wrapped = np.where(wrapped <= -np.pi, np.pi, wrapped)
+    # angles already inside come back bit for bit (pi - (pi - a) would round a small a)
+    return np.where(np.abs(a) < np.pi, a, wrapped)
 
 
 def rotation(theta: ArrayLike) -> FloatArray:
@@ -182,8 +186,11 @@ def point_from_range_bearing(
 def motion_step(poses: ArrayLike, v: ArrayLike, w: ArrayLike, dt: ArrayLike) -> FloatArray:
     """Drive each pose for ``dt`` at forward velocity ``v`` and turn rate ``w``.
 
-    The exact velocity motion model (Probabilistic Robotics eq. 5.9): a circular
-    arc, or a straight segment where ``|w * dt|`` is negligible.
+    The exact velocity motion model (Probabilistic Robotics eq. 5.9): a circular arc,
+    ``dx = v/w (sin(th + w dt) - sin th)``, ``dy = v/w (cos th - cos(th + w dt))``.
+    Written as the arc's chord, ``v dt sinc(w dt / 2)`` along the mean heading
+    ``th + w dt / 2``, the same formula has no cancellation as ``w -> 0`` and becomes the
+    straight segment at ``w = 0`` without a branch.
 
     Parameters
     ----------
@@ -200,14 +207,9 @@ def motion_step(poses: ArrayLike, v: ArrayLike, w: ArrayLike, dt: ArrayLike) -> 
     dt_ = np.asarray(dt, dtype=np.float64)
     th = q[..., 2]
     dth = w_ * dt_
-    small = np.abs(dth) < 1e-9
-    w_safe = np.where(small, 1.0, w_)
-    # arc: v/w (sin(th + w dt) - sin th), v/w (cos th - cos(th + w dt))
-    dx_arc = v_ / w_safe * (np.sin(th + dth) - np.sin(th))
-    dy_arc = v_ / w_safe * (np.cos(th) - np.cos(th + dth))
     mid = th + 0.5 * dth
-    dx_lin = v_ * dt_ * np.cos(mid)
-    dy_lin = v_ * dt_ * np.sin(mid)
-    x = q[..., 0] + np.where(small, dx_lin, dx_arc)
-    y = q[..., 1] + np.where(small, dy_lin, dy_arc)
+    # 2 v/w sin(w dt / 2) = v dt sinc(w dt / 2); np.sinc(x) is sin(pi x) / (pi x)
+    chord = v_ * dt_ * np.sinc(dth / (2.0 * np.pi))
+    x = q[..., 0] + chord * np.cos(mid)
+    y = q[..., 1] + chord * np.sin(mid)
     return np.stack(np.broadcast_arrays(x, y, wrap_angle(th + dth)), axis=-1)

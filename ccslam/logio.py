@@ -1,0 +1,636 @@
+"""Read and write sensor logs: the ``ccslam-log`` format, version 1.
+
+The only module that parses or writes log text (format: ``docs/formats.md``, "Sensor log").
+A log is read line by line into growable numeric buffers and handed out as the columns
+of a :class:`~ccslam.records.RobotLog`; no Python object per record outlives its line.
+
+Every rule of the format is checked; a breach raises :class:`~ccslam.errors.LogFormatError`
+with the message ``FILE:LINE: rule (value)``, e.g.
+``robot-2.jsonl:118: "t" went backwards (41.2 < 41.3)``. Line numbers count every line,
+empty ones included, from 1.
+
+Choices where the format leaves room:
+
+- Empty lines, and lines of JSON whitespace only, are skipped.
+- The header is the first non-empty line; a header anywhere later is refused.
+- Integers (``version``, ``robot``, ``sig``, ``other``) must be JSON integers: ``2.0`` and
+  ``true`` are refused. Numbers may be JSON integers or floats, never ``true``/``false``;
+  ``NaN``, ``Infinity`` and numbers too large for a float are refused as not finite.
+- Noise ``sigma_*`` must be finite and >= 0 (zero: a noise-free simulation).
+- Bearings outside ``(-pi, pi]`` (e.g. ``-pi`` from ``atan2``, or a sensor reporting
+  ``[0, 2 pi)``) are accepted and wrapped with :func:`ccslam.geometry.wrap_angle`; bearings
+  inside come back bit for bit.
+- Extra keys in a record are allowed and ignored; extra keys in the header are kept in
+  ``LogHeader.extra`` and written back; extra keys inside ``motion``/``sensor`` are
+  allowed and dropped.
+- A ``.gz`` name must hold gzip data and gzip data must have a ``.gz`` name: a mis-named
+  file is refused rather than parsed as garbage.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import json
+import math
+import os
+import sys
+import zlib
+from array import array
+from collections.abc import Iterable, Iterator, Mapping
+from typing import IO, Any
+
+import numpy as np
+
+from ccslam.errors import LogFormatError
+from ccslam.geometry import wrap_angle
+from ccslam.records import FloatArray, IntArray, LogHeader, MotionNoise, RobotLog, SensorNoise
+
+__all__ = ["FORMAT", "VERSION", "log_to_lines", "read_log", "read_log_stream", "write_log"]
+
+FORMAT = "ccslam-log"
+VERSION = 1
+GZIP_MAGIC = b"\x1f\x8b"
+HEADER_KEYS = frozenset({"type", "format", "version", "robot", "motion", "sensor"})
+RECORD_TYPES = ("odom", "landmark", "robot")
+
+_FMAX = sys.float_info.max
+_I64_MIN, _I64_MAX = -(2**63), 2**63 - 1
+_JSON_SPACE = " \t\r\n"
+_CHUNK = 1 << 16  # records formatted per write
+
+_ODOM = '{"type": "odom", "t": %r, "v": %r, "w": %r}\n'
+_LANDMARK = '{"type": "landmark", "t": %r, "sig": %d, "range": %r, "bearing": %r}\n'
+_ROBOT = '{"type": "robot", "t": %r, "other": %d, "range": %r, "bearing": %r}\n'
+
+
+# --- messages ---------------------------------------------------------------------
+
+
+def _show(value: Any) -> str:
+    """A value as it reads in JSON, cut to a readable length."""
+    try:
+        text = json.dumps(value, ensure_ascii=False)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _error(where: str, rule: str, detail: str | None = None) -> LogFormatError:
+    return LogFormatError(f"{where}: {rule}" + ("" if detail is None else f" ({detail})"))
+
+
+# --- checks of single values (the slow path, which words every message) -----------------
+
+
+def _number(obj: Mapping[str, Any], key: str, where: str, what: str) -> float:
+    """``obj[key]`` as a finite float; ``what`` names it in messages."""
+    if key not in obj:
+        raise _error(where, f"{what} is missing")
+    value = obj[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _error(where, f"{what} is not a number", _show(value))
+    try:
+        number = float(value)
+    except OverflowError as e:
+        raise _error(where, f"{what} is not finite", "too large for a float") from e
+    if not math.isfinite(number):
+        raise _error(where, f"{what} is not finite", _show(value))
+    return number
+
+
+def _integer(obj: Mapping[str, Any], key: str, where: str, what: str) -> int:
+    """``obj[key]`` as an int64-sized JSON integer; ``what`` names it in messages."""
+    if key not in obj:
+        raise _error(where, f"{what} is missing")
+    value = obj[key]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _error(where, f"{what} is not an integer", _show(value))
+    if not _I64_MIN <= value <= _I64_MAX:
+        raise _error(where, f"{what} is out of the 64-bit integer range", _show(value))
+    return value
+
+
+def _decode(raw: bytes | str, where: str) -> str:
+    if isinstance(raw, str):
+        return raw
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        detail = f"byte 0x{raw[e.start]:02x} at column {e.start + 1}"
+        raise _error(where, "not UTF-8", detail) from e
+
+
+def _parse_object(raw: bytes | str, where: str) -> dict[str, Any] | None:
+    """One line as a JSON object, or ``None`` for an empty line."""
+    text = _decode(raw, where)
+    if not text.strip(_JSON_SPACE):
+        return None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise _error(where, "not JSON", f"{e.msg} at column {e.colno}") from e
+    except RecursionError as e:
+        raise _error(where, "not JSON", "nested too deeply") from e
+    if not isinstance(obj, dict):
+        raise _error(where, "not a JSON object", _show(obj))
+    return obj
+
+
+def _record_type(obj: Mapping[str, Any], where: str) -> str:
+    if "type" not in obj:
+        raise _error(where, 'record has no "type"')
+    kind = obj["type"]
+    if kind not in RECORD_TYPES:
+        raise _not_a_record(kind, where)
+    return str(kind)
+
+
+def _not_a_record(kind: Any, where: str) -> LogFormatError:
+    if kind == "header":
+        return _error(where, "a second header", "the header must be the first non-empty line")
+    return _error(where, 'unknown record "type"', _show(kind))
+
+
+def _time(obj: Mapping[str, Any], where: str, last_t: float) -> float:
+    t = _number(obj, "t", where, '"t"')
+    if t < last_t:
+        raise _error(where, '"t" went backwards', f"{t!r} < {last_t!r}")
+    return t
+
+
+def _odom(obj: Mapping[str, Any], where: str, last_t: float) -> tuple[float, float, float]:
+    t = _time(obj, where, last_t)
+    return t, _number(obj, "v", where, '"v"'), _number(obj, "w", where, '"w"')
+
+
+def _landmark(obj: Mapping[str, Any], where: str, last_t: float) -> tuple[float, int, float, float]:
+    t = _time(obj, where, last_t)
+    sig = _integer(obj, "sig", where, '"sig"')
+    rng = _number(obj, "range", where, '"range"')
+    if rng < 0.0:
+        raise _error(where, '"range" is negative', _show(obj["range"]))
+    return t, sig, rng, _number(obj, "bearing", where, '"bearing"')
+
+
+def _robot(
+    obj: Mapping[str, Any], where: str, last_t: float, own: int
+) -> tuple[float, int, float, float]:
+    t = _time(obj, where, last_t)
+    other = _integer(obj, "other", where, '"other"')
+    if other < 1:
+        raise _error(where, '"other" is not a robot id, an integer >= 1', _show(other))
+    if other == own:
+        raise _error(where, '"other" is the log\'s own robot', _show(other))
+    rng = _number(obj, "range", where, '"range"')
+    if rng < 0.0:
+        raise _error(where, '"range" is negative', _show(obj["range"]))
+    return t, other, rng, _number(obj, "bearing", where, '"bearing"')
+
+
+def _noise(header: Mapping[str, Any], group: str, keys: tuple[str, str], where: str) -> list[float]:
+    if group not in header:
+        raise _error(where, f'header "{group}" is missing')
+    values = header[group]
+    if not isinstance(values, dict):
+        raise _error(where, f'header "{group}" is not an object', _show(values))
+    sigmas = []
+    for key in keys:
+        what = f'header "{group}.{key}"'
+        sigma = _number(values, key, where, what)
+        if sigma < 0.0:
+            raise _error(where, f"{what} is negative", _show(values[key]))
+        sigmas.append(sigma)
+    return sigmas
+
+
+def _header(obj: Mapping[str, Any], where: str) -> LogHeader:
+    if "type" not in obj:
+        raise _error(where, "header missing", 'the first line has no "type"')
+    if obj["type"] != "header":
+        raise _error(where, "header missing", f"the first line is a {_show(obj['type'])} record")
+    if "format" not in obj:
+        raise _error(where, 'header "format" is missing')
+    if obj["format"] != FORMAT:
+        raise _error(where, f'header "format" is not "{FORMAT}"', _show(obj["format"]))
+    if "version" not in obj:
+        raise _error(where, 'header "version" is missing')
+    version = obj["version"]
+    if isinstance(version, bool) or not isinstance(version, int) or version != VERSION:
+        raise _error(where, f'header "version" is not {VERSION}', _show(version))
+    robot = obj.get("robot")
+    if "robot" not in obj:
+        raise _error(where, 'header "robot" is missing')
+    if isinstance(robot, bool) or not isinstance(robot, int) or not 1 <= robot <= _I64_MAX:
+        raise _error(where, 'header "robot" is not an integer >= 1', _show(robot))
+    sigma_v, sigma_w = _noise(obj, "motion", ("sigma_v", "sigma_w"), where)
+    sigma_range, sigma_bearing = _noise(obj, "sensor", ("sigma_range", "sigma_bearing"), where)
+    return LogHeader(
+        robot=robot,
+        motion=MotionNoise(sigma_v=sigma_v, sigma_w=sigma_w),
+        sensor=SensorNoise(sigma_range=sigma_range, sigma_bearing=sigma_bearing),
+        extra={k: v for k, v in obj.items() if k not in HEADER_KEYS},
+    )
+
+
+# --- reading ----------------------------------------------------------------------
+
+
+def read_log_stream(lines: Iterable[bytes | str], source: str) -> RobotLog:
+    """Parse a ``ccslam-log`` from any iterable of lines (a file, a Hadoop task's input).
+
+    Parameters
+    ----------
+    lines : the log's lines, ``bytes`` (decoded as strict UTF-8) or ``str``, with or
+        without their line ends.
+    source : the file name used in messages and kept as ``RobotLog.source``.
+
+    Returns
+    -------
+    The log as columns: ``odom_*`` (N,), ``lm_*`` (M,), ``rb_*`` (K,).
+
+    Raises
+    ------
+    LogFormatError
+        At the first line that breaks a rule of the format (see the module docstring).
+    """
+    numbered = enumerate(lines, 1)
+    header: LogHeader | None = None
+    for lineno, raw in numbered:
+        obj = _parse_object(raw, f"{source}:{lineno}")
+        if obj is not None:
+            header = _header(obj, f"{source}:{lineno}")
+            break
+    if header is None:
+        raise _error(f"{source}:1", "header missing", "the log is empty")
+    own = header.robot
+
+    odom_t, odom_v, odom_w = array("d"), array("d"), array("d")
+    lm_t, lm_sig, lm_range, lm_bearing = array("d"), array("q"), array("d"), array("d")
+    rb_t, rb_other, rb_range, rb_bearing = array("d"), array("q"), array("d"), array("d")
+    add_odom_t, add_odom_v, add_odom_w = odom_t.append, odom_v.append, odom_w.append
+    add_lm_t, add_lm_sig, add_lm_range, add_lm_bearing = (
+        lm_t.append,
+        lm_sig.append,
+        lm_range.append,
+        lm_bearing.append,
+    )
+    add_rb_t, add_rb_other, add_rb_range, add_rb_bearing = (
+        rb_t.append,
+        rb_other.append,
+        rb_range.append,
+        rb_bearing.append,
+    )
+
+    # The fast path accepts only records that are plainly valid (floats, in range, in
+    # order); anything else goes to the checks above, which accept it or word the error.
+    loads = json.loads
+    fmax, nfmax, imin, imax = _FMAX, -_FMAX, _I64_MIN, _I64_MAX
+    last_t = -math.inf
+    t: float
+    for lineno, raw in numbered:
+        try:
+            obj = loads(raw.decode() if type(raw) is bytes else raw)
+            kind = obj["type"]
+        except (ValueError, TypeError, KeyError, RecursionError):
+            # not UTF-8, not JSON, not an object, no "type", or an empty line
+            where = f"{source}:{lineno}"
+            slow = _parse_object(raw, where)
+            if slow is None:
+                continue
+            obj, kind = slow, _record_type(slow, where)
+        if kind == "landmark":
+            try:
+                t, a, r, b = obj["t"], obj["sig"], obj["range"], obj["bearing"]
+                fast = (
+                    type(t) is float
+                    and type(a) is int
+                    and type(r) is float
+                    and type(b) is float
+                    and last_t <= t <= fmax
+                    and imin <= a <= imax
+                    and 0.0 <= r <= fmax
+                    and nfmax <= b <= fmax
+                )
+            except KeyError:
+                fast = False
+            if not fast:
+                t, a, r, b = _landmark(obj, f"{source}:{lineno}", last_t)
+            add_lm_t(t)
+            add_lm_sig(a)
+            add_lm_range(r)
+            add_lm_bearing(b)
+        elif kind == "odom":
+            try:
+                t, v, w = obj["t"], obj["v"], obj["w"]
+                fast = (
+                    type(t) is float
+                    and type(v) is float
+                    and type(w) is float
+                    and last_t <= t <= fmax
+                    and nfmax <= v <= fmax
+                    and nfmax <= w <= fmax
+                )
+            except KeyError:
+                fast = False
+            if not fast:
+                t, v, w = _odom(obj, f"{source}:{lineno}", last_t)
+            add_odom_t(t)
+            add_odom_v(v)
+            add_odom_w(w)
+        elif kind == "robot":
+            try:
+                t, a, r, b = obj["t"], obj["other"], obj["range"], obj["bearing"]
+                fast = (
+                    type(t) is float
+                    and type(a) is int
+                    and type(r) is float
+                    and type(b) is float
+                    and last_t <= t <= fmax
+                    and 1 <= a <= imax
+                    and a != own
+                    and 0.0 <= r <= fmax
+                    and nfmax <= b <= fmax
+                )
+            except KeyError:
+                fast = False
+            if not fast:
+                t, a, r, b = _robot(obj, f"{source}:{lineno}", last_t, own)
+            add_rb_t(t)
+            add_rb_other(a)
+            add_rb_range(r)
+            add_rb_bearing(b)
+        else:
+            raise _not_a_record(kind, f"{source}:{lineno}")
+        last_t = t
+
+    return RobotLog(
+        header=header,
+        odom_t=_floats(odom_t),
+        odom_v=_floats(odom_v),
+        odom_w=_floats(odom_w),
+        lm_t=_floats(lm_t),
+        lm_sig=_ints(lm_sig),
+        lm_range=_floats(lm_range),
+        lm_bearing=_wrapped(lm_bearing),
+        rb_t=_floats(rb_t),
+        rb_other=_ints(rb_other),
+        rb_range=_floats(rb_range),
+        rb_bearing=_wrapped(rb_bearing),
+        source=source,
+    )
+
+
+def _floats(buffer: array[float]) -> FloatArray:
+    return np.frombuffer(buffer, dtype=np.float64) if len(buffer) else np.zeros(0)
+
+
+def _ints(buffer: array[int]) -> IntArray:
+    if not len(buffer):
+        return np.zeros(0, dtype=np.int64)
+    return np.frombuffer(buffer, dtype=np.int64)
+
+
+def _wrapped(buffer: array[float]) -> FloatArray:
+    angles = _floats(buffer)
+    outside = ~((angles > -np.pi) & (angles <= np.pi))
+    if outside.any():
+        angles[outside] = wrap_angle(angles[outside])
+    return angles
+
+
+def read_log(path: str | os.PathLike[str]) -> RobotLog:
+    """Read a ``ccslam-log`` file, ``.jsonl`` or gzip-compressed ``.jsonl.gz``.
+
+    Parameters
+    ----------
+    path : the log file; a name ending in ``.gz`` is read as gzip.
+
+    Returns
+    -------
+    The log as columns, with ``source`` the path as given.
+
+    Raises
+    ------
+    LogFormatError
+        When the file breaks a rule of the format, its gzip data is corrupt, or its name
+        and its content disagree about gzip.
+    OSError
+        When the file cannot be opened or read.
+    """
+    source = os.fspath(path)
+    named_gz = source.endswith(".gz")
+    with open(source, "rb") as f:
+        is_gz = f.peek(2)[:2] == GZIP_MAGIC
+        if named_gz and not is_gz:
+            raise _error(f"{source}:1", "named .gz but not gzip-compressed")
+        if is_gz and not named_gz:
+            raise _error(f"{source}:1", "gzip-compressed but not named .gz")
+        if not is_gz:
+            return read_log_stream(f, source)
+        with gzip.GzipFile(fileobj=f, mode="rb") as gz:
+            # a C-level line reader over the decompressor: GzipFile's own is Python
+            return read_log_stream(_gzip_lines(io.BufferedReader(gz, 1 << 16), source), source)
+
+
+def _gzip_lines(f: IO[bytes], source: str) -> Iterator[bytes]:
+    """The lines of a gzip stream; corrupt or truncated data as a LogFormatError."""
+    lineno = 0
+    try:
+        for lineno, line in enumerate(f, 1):  # noqa: B007 (used after the loop)
+            yield line
+    except (EOFError, gzip.BadGzipFile, zlib.error) as e:
+        raise _error(f"{source}:{lineno + 1}", "gzip data is corrupt or truncated", str(e)) from e
+
+
+# --- writing ----------------------------------------------------------------------
+
+
+def _check_writable(log: RobotLog, dest: str) -> None:
+    """Refuse, before any byte is written, a log that could not be read back."""
+    where = f"{dest}: cannot write the log"
+    h = log.header
+    if isinstance(h.robot, bool) or not isinstance(h.robot, int | np.integer) or h.robot < 1:
+        raise _error(where, "header robot is not an integer >= 1", repr(h.robot))
+    for name, sigma in (
+        ("sigma_v", h.motion.sigma_v),
+        ("sigma_w", h.motion.sigma_w),
+        ("sigma_range", h.sensor.sigma_range),
+        ("sigma_bearing", h.sensor.sigma_bearing),
+    ):
+        if not (math.isfinite(sigma) and sigma >= 0.0):
+            raise _error(where, f"header {name} is not finite and >= 0", repr(sigma))
+    clash = sorted(HEADER_KEYS & set(h.extra))
+    if clash:
+        raise _error(where, "header extra keys clash with the format's keys", ", ".join(clash))
+    groups = {
+        "odom": ("odom_t", "odom_v", "odom_w"),
+        "landmark": ("lm_t", "lm_sig", "lm_range", "lm_bearing"),
+        "robot": ("rb_t", "rb_other", "rb_range", "rb_bearing"),
+    }
+    for kind, names in groups.items():
+        columns = [np.asarray(getattr(log, name)) for name in names]
+        sizes = {c.shape for c in columns}
+        if len(sizes) != 1 or len(next(iter(sizes))) != 1:
+            shapes = ", ".join(f"{n} {c.shape}" for n, c in zip(names, columns, strict=True))
+            raise _error(where, f"{kind} columns are not 1-d of one length", shapes)
+        for name, column in zip(names, columns, strict=True):
+            integer = name in ("lm_sig", "rb_other")
+            if integer and not np.issubdtype(column.dtype, np.integer):
+                raise _error(where, f"{name} is not an integer array", str(column.dtype))
+            if not integer and not np.all(np.isfinite(column)):
+                i = int(np.argmin(np.isfinite(column)))
+                raise _error(where, f"{name} is not finite", f"{name}[{i}] = {float(column[i])!r}")
+        t = columns[0]
+        back = np.flatnonzero(t[1:] < t[:-1])
+        if back.size:
+            i = int(back[0]) + 1
+            raise _error(
+                where, f"{names[0]} goes backwards", f"[{i}] {float(t[i])!r} < {float(t[i - 1])!r}"
+            )
+        if kind != "odom":
+            bad = np.flatnonzero(columns[2] < 0.0)
+            if bad.size:
+                raise _error(
+                    where, f"{names[2]} is negative", f"[{bad[0]}] {float(columns[2][bad[0]])!r}"
+                )
+    other = np.asarray(log.rb_other)
+    bad = np.flatnonzero((other < 1) | (other == h.robot))
+    if bad.size:
+        raise _error(where, "rb_other is not another robot's id", f"[{bad[0]}] {other[bad[0]]}")
+
+
+def _header_line(header: LogHeader, dest: str) -> str:
+    obj: dict[str, Any] = {
+        "type": "header",
+        "format": FORMAT,
+        "version": VERSION,
+        "robot": int(header.robot),
+        "motion": {
+            "sigma_v": float(header.motion.sigma_v),
+            "sigma_w": float(header.motion.sigma_w),
+        },
+        "sensor": {
+            "sigma_range": float(header.sensor.sigma_range),
+            "sigma_bearing": float(header.sensor.sigma_bearing),
+        },
+    }
+    obj.update(header.extra)
+    try:
+        return json.dumps(obj, ensure_ascii=False, allow_nan=False) + "\n"
+    except (TypeError, ValueError) as e:
+        raise _error(f"{dest}: cannot write the log", "header extra is not JSON", str(e)) from e
+
+
+def _record_chunks(log: RobotLog) -> Iterator[str]:
+    """All records merged by time, as text, a chunk of lines at a time.
+
+    At equal ``t``: odom before landmark before robot, each kind in array order.
+    """
+
+    def f64(x: FloatArray) -> FloatArray:
+        return np.asarray(x, dtype=np.float64)  # no copy when it is one already
+
+    def i64(x: IntArray) -> IntArray:
+        return np.asarray(x, dtype=np.int64)
+
+    columns = (
+        (f64(log.odom_t), f64(log.odom_v), f64(log.odom_w)),
+        (f64(log.lm_t), i64(log.lm_sig), f64(log.lm_range), wrap_angle(log.lm_bearing)),
+        (f64(log.rb_t), i64(log.rb_other), f64(log.rb_range), wrap_angle(log.rb_bearing)),
+    )
+    sizes = [len(c[0]) for c in columns]
+    t_all = np.concatenate([c[0] for c in columns])
+    kind_all = np.repeat(np.arange(3, dtype=np.int8), sizes)
+    kinds = kind_all[np.lexsort((kind_all, t_all))]  # stable: array order within a kind
+    del t_all, kind_all
+    formats = (_ODOM, _LANDMARK, _ROBOT)
+    start = [0, 0, 0]
+    for s in range(0, kinds.size, _CHUNK):
+        chunk = kinds[s : s + _CHUNK]
+        counts = np.bincount(chunk, minlength=3).tolist()
+        nexts = []
+        for k in range(3):
+            a, b = start[k], start[k] + counts[k]
+            nexts.append(zip(*(c[a:b].tolist() for c in columns[k]), strict=True).__next__)
+            start[k] = b
+        yield "".join([formats[k] % nexts[k]() for k in chunk.tolist()])
+
+
+def log_to_lines(log: RobotLog) -> Iterator[str]:
+    """The log as text lines (each ending in ``\\n``): the header, then the records merged
+    in time order (at equal ``t`` odom, landmark, robot; each kind in array order).
+
+    Floats are written with ``repr``, so reading the lines back gives the same arrays bit
+    for bit; bearings are written wrapped to ``(-pi, pi]``.
+
+    Raises
+    ------
+    LogFormatError
+        When the log could not be read back (see :func:`write_log`).
+    """
+    _check_writable(log, log.source)
+    yield _header_line(log.header, log.source)
+    for chunk in _record_chunks(log):
+        yield from chunk.splitlines(keepends=True)
+
+
+def write_log(path: str | os.PathLike[str], log: RobotLog) -> None:
+    """Write a ``ccslam-log`` file, gzip-compressed when the name ends in ``.gz``.
+
+    The bytes depend on the log only (gzip with ``mtime=0`` and no file name), the records
+    come merged in time order as :func:`log_to_lines` describes, and the file appears
+    whole or not at all: the text goes to a temporary file in the same folder, which
+    replaces ``path`` once complete.
+
+    Parameters
+    ----------
+    path : the file to write (replaced if it exists).
+    log : the log; its time columns must be non-decreasing, its numbers finite, its
+        ranges >= 0 and its ``rb_other`` other robots' ids.
+
+    Raises
+    ------
+    LogFormatError
+        When the log breaks a rule of the format, so it could not be read back.
+    OSError
+        When the file cannot be written.
+    """
+    dest = os.fspath(path)
+    _check_writable(log, dest)
+    header = _header_line(log.header, dest)
+    folder, name = os.path.split(os.path.abspath(dest))
+    fd, tmp = _create_temp(folder, name)
+    try:
+        with os.fdopen(fd, "wb") as raw:
+            if dest.endswith(".gz"):
+                with gzip.GzipFile(
+                    filename="", mode="wb", fileobj=raw, compresslevel=6, mtime=0
+                ) as gz:
+                    _write_text(gz, header, log)
+            else:
+                _write_text(raw, header, log)
+            raw.flush()
+            os.fsync(raw.fileno())
+        os.replace(tmp, dest)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _write_text(out: io.BufferedIOBase, header: str, log: RobotLog) -> None:
+    out.write(header.encode("utf-8"))
+    for chunk in _record_chunks(log):
+        out.write(chunk.encode("utf-8"))
+
+
+def _create_temp(folder: str, name: str) -> tuple[int, str]:
+    """A new file next to the destination, created with the umask's permissions."""
+    for attempt in range(1000):
+        tmp = os.path.join(folder, f".{name}.{os.getpid()}.{attempt}.tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{folder}: no free temporary name for {name}")
