@@ -26,3 +26,11 @@ class AlignmentError(CcslamError):
 
 class PipelineError(CcslamError):
     """A run of the two jobs cannot start or did not finish."""
+
+
+class FilterError(CcslamError):
+    """The particle filter was given arguments or weights it cannot work with."""
+
+
+class MetricError(CcslamError):
+    """A score cannot be computed from the estimate and the truth given."""

@@ -1,0 +1,120 @@
+"""Scores against ground truth: ATE, frames, landmark RMSE, NEES, rigid fit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ccslam import metrics
+from ccslam.errors import MetricError
+from ccslam.geometry import compose, transform_from
+from ccslam.records import LocalMap, RobotSightings, RobotTruth, Truth
+
+
+def world_truth() -> tuple[Truth, np.ndarray, np.ndarray]:
+    """Robot 2 starts at a rotated, shifted pose; its local path and landmarks are known."""
+    start = np.array([10.0, -4.0, 0.7])
+    t = np.linspace(0.0, 10.0, 51)
+    local = np.column_stack([t, 0.3 * t**1.2, 0.5 * np.sin(0.3 * t), 0.2 * t - 0.4])
+    world = np.column_stack([t, compose(start, local[:, 1:])])
+    lm_local = np.array([[3.0, 1.0], [5.0, -2.0], [-1.0, 4.0]])
+    truth = Truth(
+        sig=np.array([30, 10, 20]),
+        xy=transform_from(start, lm_local),
+        robots={2: RobotTruth(start=start, trajectory=world)},
+    )
+    return truth, local, lm_local
+
+
+def local_map(sig, mean, robot=2) -> LocalMap:
+    n = len(sig)
+    empty = np.zeros(0)
+    return LocalMap(
+        robot=robot,
+        sig=np.asarray(sig, dtype=np.int64),
+        mean=np.asarray(mean, dtype=np.float64),
+        cov=np.tile(np.eye(2) * 0.01, (n, 1, 1)),
+        trajectory=np.zeros((0, 4)),
+        sightings=RobotSightings(empty, np.zeros(0, np.int64), empty, empty, np.zeros((0, 3))),
+        log_weight=0.0,
+    )
+
+
+def test_truth_in_local_frame_undoes_the_start_pose() -> None:
+    truth, local, _ = world_truth()
+    rt = metrics.truth_in_local_frame(truth, 2)
+    assert np.allclose(rt.start, 0.0)
+    assert np.allclose(rt.trajectory[:, 1:3], local[:, 1:3], atol=1e-12)
+    assert np.allclose(np.cos(rt.trajectory[:, 3] - local[:, 3]), 1.0)
+    with pytest.raises(MetricError, match="no robot 5"):
+        metrics.truth_in_local_frame(truth, 5)
+
+
+def test_ate_is_the_rmse_of_positions_at_the_estimates_times() -> None:
+    truth, local, _ = world_truth()
+    ref = metrics.truth_in_local_frame(truth, 2).trajectory
+    t = np.array([0.1, 2.55, 7.0, 9.9])  # between truth samples: interpolated
+    est = np.column_stack(
+        [
+            t,
+            np.interp(t, local[:, 0], local[:, 1]),
+            np.interp(t, local[:, 0], local[:, 2]),
+            np.zeros(4),
+        ]
+    )
+    assert metrics.ate(est, ref) == pytest.approx(0.0, abs=1e-12)
+    shifted = est.copy()
+    shifted[:, 1] += np.array([0.3, -0.3, 0.0, 0.4])
+    assert metrics.ate(shifted, ref) == pytest.approx(np.sqrt((0.09 + 0.09 + 0.16) / 4))
+
+
+def test_ate_refuses_to_extrapolate() -> None:
+    truth, _, _ = world_truth()
+    ref = metrics.truth_in_local_frame(truth, 2).trajectory
+    with pytest.raises(MetricError, match="outside the truth's span"):
+        metrics.ate(np.array([[10.5, 0.0, 0.0, 0.0]]), ref)
+
+
+def test_interpolated_headings_cross_pi_the_short_way() -> None:
+    traj = np.array([[0.0, 0.0, 0.0, 3.0], [1.0, 0.0, 0.0, -3.0]])
+    (pose,) = metrics.interpolate_poses(traj, [0.5])
+    assert abs(abs(pose[2]) - np.pi) < 1e-9
+
+
+def test_landmark_rmse_in_the_local_frame() -> None:
+    truth, _, lm_local = world_truth()
+    exact = local_map([10, 20, 30], lm_local[[1, 2, 0]])
+    assert metrics.landmark_rmse(exact, truth) == pytest.approx(0.0, abs=1e-12)
+    off = local_map([10, 30], lm_local[[1, 0]] + [[0.3, 0.4], [0.0, 0.0]])
+    assert metrics.landmark_rmse(off, truth) == pytest.approx(np.sqrt(0.25 / 2))
+    with pytest.raises(MetricError, match=r"\[99\] not in the truth"):
+        metrics.landmark_rmse(local_map([10, 99], lm_local[:2]), truth)
+    with pytest.raises(MetricError, match="no landmark"):
+        metrics.landmark_rmse(local_map([], np.zeros((0, 2))), truth)
+
+
+def test_nees_of_gaussian_errors_averages_the_dimension() -> None:
+    rng = np.random.default_rng(0)
+    cov = np.array([[2.0, 0.5], [0.5, 1.0]])
+    e = rng.multivariate_normal([0, 0], cov, size=20000)
+    val = metrics.nees(e, np.broadcast_to(cov, (20000, 2, 2)))
+    assert val.mean() == pytest.approx(2.0, abs=0.05)
+    assert metrics.nees(np.array([[1.0, 0.0]]), np.array([np.eye(2) * 0.25]))[0] == 4.0
+
+
+@given(st.floats(-50, 50), st.floats(-50, 50), st.floats(-3.1, 3.1), st.integers(0, 10_000))
+@settings(max_examples=100, deadline=None)
+def test_rigid_fit_recovers_a_transform(dx: float, dy: float, theta: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(-20, 20, (8, 2))
+    dst = transform_from(np.array([dx, dy, theta]), src)
+    fit = metrics.rigid_fit(src, dst)
+    assert np.allclose(fit[:2], [dx, dy], atol=1e-7)
+    assert np.cos(fit[2] - theta) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_rigid_fit_refuses_coincident_points() -> None:
+    with pytest.raises(MetricError, match="coincide"):
+        metrics.rigid_fit(np.ones((3, 2)), np.zeros((3, 2)))
