@@ -27,23 +27,27 @@ def _robot_truth(truth: Truth, robot: int) -> RobotTruth:
     return truth.robots[robot]
 
 
-def truth_in_local_frame(truth: Truth, robot: int) -> RobotTruth:
-    """A robot's true path in its own local frame (origin: its true start pose).
+def truth_in_local_frame(truth: Truth, robot: int, frame: int | None = None) -> RobotTruth:
+    """A robot's true path in a robot's local frame (origin: that robot's true start pose).
 
     Parameters
     ----------
     truth : world-frame ground truth.
-    robot : the robot's id.
+    robot : the robot whose path is wanted.
+    frame : the robot whose local frame to use (default: ``robot`` itself; the master's
+        frame is the global frame of a merged map).
 
     Returns
     -------
-    ``RobotTruth`` with ``start = (0, 0, 0)`` and ``trajectory (T, 4)`` rows
-    ``[t, x, y, theta]``, ``pose_local = between(start, pose_world)``.
+    ``RobotTruth`` with ``start`` and ``trajectory (T, 4)`` rows ``[t, x, y, theta]`` in
+    that frame, ``pose_local = between(start_frame, pose_world)``.
     """
     rt = _robot_truth(truth, robot)
+    origin = _robot_truth(truth, robot if frame is None else frame).start
     traj = np.asarray(rt.trajectory, dtype=np.float64).reshape(-1, 4)
-    local = between(rt.start, traj[:, 1:])
-    return RobotTruth(start=np.zeros(3), trajectory=np.column_stack([traj[:, 0], local]))
+    local = between(origin, traj[:, 1:])
+    return RobotTruth(start=between(origin, rt.start),
+                      trajectory=np.column_stack([traj[:, 0], local]))
 
 
 def landmarks_in_local_frame(truth: Truth, robot: int) -> tuple[IntArray, FloatArray]:

@@ -1,0 +1,309 @@
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``scenarios``.
+
+The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
+code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
+(bad input, failed run), 2 a usage error (argparse).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ccslam import __version__
+from ccslam.errors import CcslamError, PipelineError
+from ccslam.records import RobotLog
+
+if TYPE_CHECKING:
+    from ccslam.driver import RunResult
+
+log = logging.getLogger("ccslam")
+
+
+@contextlib.contextmanager
+def output_dir(out: Path, *, force: bool) -> Iterator[Path]:
+    """Yield a fresh folder beside ``out`` that becomes ``out`` only if the block succeeds.
+
+    An existing ``out`` is refused unless ``force``; with ``force`` it is replaced only
+    after the new content is complete, so a failed run leaves the old one untouched and
+    a new ``out`` never appears half-written.
+    """
+    if out.exists() and not force:
+        raise PipelineError(f"{out}: already exists (use --force to replace it)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield tmp
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+
+
+# ------------------------------------------------------------------ commands
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from ccslam.scenario import builtin_scenarios, load_scenario
+
+    for name in builtin_scenarios():
+        sc = load_scenario(name)
+        robots = ", ".join(str(r.id) for r in sc.robots)
+        print(f"{name:<18} {sc.world_size[0]:g} x {sc.world_size[1]:g} m, robots {robots}")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from ccslam.logio import write_log
+    from ccslam.mapio import write_truth
+    from ccslam.scenario import load_scenario
+    from ccslam.sim import simulate
+
+    scenario = load_scenario(args.scenario)
+    sim = simulate(scenario)
+    out = Path(args.out)
+    with output_dir(out, force=args.force) as tmp:
+        for robot_log in sim.logs:
+            write_log(tmp / f"robot-{robot_log.robot}.jsonl", robot_log)
+        write_truth(tmp / "truth.json", sim.truth)
+    for robot_log in sim.logs:
+        print(_summary_line(f"{out}/robot-{robot_log.robot}.jsonl", robot_log))
+    print(f"{out}/truth.json: {len(sim.truth.sig)} landmarks, {len(sim.truth.robots)} robots")
+    return 0
+
+
+def _summary_line(name: str, robot_log: RobotLog) -> str:
+    span = robot_log.time_span()
+    when = "no records" if span is None else (
+        f"t {span[0]:.3f} .. {span[1]:.3f} s ({span[1] - span[0]:.1f} s)"
+    )
+    seen = np.unique(robot_log.lm_sig)
+    met = np.unique(robot_log.rb_other)
+    met_text = ", ".join(str(int(m)) for m in met) if met.size else "none"
+    return (
+        f"{name}: robot {robot_log.robot}, {when}, {robot_log.odom_t.size} odom, "
+        f"{robot_log.lm_t.size} landmark, {robot_log.rb_t.size} robot records; "
+        f"{seen.size} landmarks seen; met robots: {met_text}"
+    )
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from ccslam.logio import read_log
+
+    bad = 0
+    owners: dict[int, str] = {}
+    for name in args.logs:
+        try:
+            robot_log = read_log(name)
+        except CcslamError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
+        except OSError as exc:
+            print(f"error: {name}: cannot read ({exc.strerror or exc})", file=sys.stderr)
+            bad += 1
+            continue
+        if robot_log.robot in owners:
+            print(
+                f"error: {name}:1: robot ids must be unique among the logs of one run, "
+                f"robot {robot_log.robot} is also {owners[robot_log.robot]}",
+                file=sys.stderr,
+            )
+            bad += 1
+            continue
+        owners[robot_log.robot] = name
+        print(_summary_line(name, robot_log))
+    if bad:
+        print(f"{bad} of {len(args.logs)} logs invalid", file=sys.stderr)
+        return 1
+    return 0
+
+
+DEFAULT_SCENARIO = "small-4robots"
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from ccslam.driver import RunConfig, run_pipeline, write_outputs
+    from ccslam.logio import write_log
+    from ccslam.mapio import write_truth
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise PipelineError(f"{out}: already exists (use --force to replace it)")
+    with contextlib.ExitStack() as stack:
+        work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ccslam-run-")))
+        logs = list(args.logs)
+        truth = None
+        scenario_name = None
+        if not logs:
+            from ccslam.scenario import load_scenario
+            from ccslam.sim import simulate
+
+            scenario = load_scenario(args.scenario)
+            scenario_name = scenario.name
+            sim = simulate(scenario)
+            (work / "logs").mkdir()
+            for robot_log in sim.logs:
+                write_log(work / "logs" / f"robot-{robot_log.robot}.jsonl", robot_log)
+            logs = [str(work / "logs")]
+            truth = sim.truth
+            log.info("no logs given: simulated scenario %s (%d robots)", scenario.name,
+                     len(sim.logs))
+        cfg = RunConfig(
+            logs=tuple(logs),
+            runner=args.runner,
+            master=args.master,
+            particles=args.particles,
+            tasks_per_robot=args.tasks_per_robot,
+            seed=args.seed,
+            overlap_threshold=args.overlap_threshold,
+            conf_paths=tuple(args.conf or ()),
+        )
+        result = run_pipeline(cfg, work)
+        with output_dir(out, force=args.force) as tmp:
+            write_outputs(tmp, cfg, result, scenario=scenario_name)
+            if truth is not None:
+                write_truth(tmp / "truth.json", truth)
+    _print_run_summary(out, result)
+    return 0
+
+
+def _print_run_summary(out: Path, result: RunResult) -> None:
+    g = result.global_map
+    for rid, p in sorted(g.placements.items()):
+        if p.method == "master":
+            print(f"robot {rid}: master ({len(result.local_maps[rid].sig)} landmarks)")
+            continue
+        if p.transform is None:
+            print(f"robot {rid}: unaligned ({p.reason})")
+            continue
+        dx, dy, th = (float(v) for v in p.transform)
+        path = " -> ".join(str(r) for r in p.path) if p.path else str(rid)
+        print(
+            f"robot {rid}: {p.method}, overlap {p.overlap} with robot {p.via}, "
+            f"transform [{dx:.3f} m, {dy:.3f} m, {np.degrees(th):.2f} deg], path {path}"
+        )
+    fused = sum(1 for r in g.robots if len(r) > 1)
+    print(
+        f"global map: {len(g.sig)} landmarks ({fused} seen by several robots, "
+        f"{g.conflicts} conflicts) -> {out / 'global_map.json'}"
+    )
+    for job in result.jobs:
+        print(
+            f"job {job.name}: {job.seconds:.1f} s, {job.map_tasks} map tasks, "
+            f"{job.reduce_tasks} reduce tasks"
+        )
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from ccslam.mapio import read_global_map, read_truth
+    from ccslam.plot import plot_global_map
+
+    run_dir = Path(args.dir)
+    global_map = read_global_map(run_dir / "global_map.json")
+    truth_path = Path(args.truth) if args.truth else run_dir / "truth.json"
+    truth = read_truth(truth_path) if truth_path.exists() else None
+    png = Path(args.out) if args.out else run_dir / "global_map.png"
+    plot_global_map(global_map, png, truth=truth)
+    print(f"{png}: global map{' with truth' if truth is not None else ''}")
+    return 0
+
+
+# -------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ccslam",
+        description="Cooperative multi-robot FastSLAM 2.0 as two chained mrjob/Hadoop jobs.",
+    )
+    parser.add_argument("--version", action="version", version=f"ccslam {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "run",
+        help="build the global map from sensor logs (job 1: local maps, job 2: global map)",
+        description="Run the two chained jobs. With no LOGS, simulate the built-in "
+        f"default scenario ({DEFAULT_SCENARIO}) and run on it.",
+    )
+    p.add_argument("logs", nargs="*", metavar="LOG",
+                   help="log files, folders of them, or hdfs:// URIs")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder to create")
+    p.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    p.add_argument("--runner", choices=("inline", "local", "hadoop"), default="local",
+                   help="mrjob runner (default: local, every core)")
+    p.add_argument("--master", type=int, metavar="ID",
+                   help="robot whose frame is the global frame (default: lowest id)")
+    p.add_argument("--particles", type=int, default=100, metavar="P",
+                   help="particles per robot (default: 100)")
+    p.add_argument("--tasks-per-robot", type=int, default=100, metavar="M",
+                   help="map tasks per robot; each runs P/M particles (default: 100)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="run seed (default: 0)")
+    p.add_argument("--overlap-threshold", type=int, default=10, metavar="N",
+                   help="shared landmarks above which RANSAC aligns (default: 10)")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="SCENARIO",
+                   help="scenario to simulate when no LOGS are given")
+    p.add_argument("-c", "--conf", action="append", metavar="MRJOB_CONF",
+                   help="mrjob config file (may repeat)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("simulate", help="simulate a scenario into sensor logs and truth.json")
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to create")
+    p.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("validate", help="check sensor logs against the ccslam-log format")
+    p.add_argument("logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs")
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("plot", help="draw a run's global map (and its truth) to a PNG")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
+    p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
+    p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ccslam`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        code: int = args.func(args)
+    except CcslamError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,333 @@
+"""The pipeline driver: job 1 (local maps) then job 2 (global map), chained output to input.
+
+It runs the same on mrjob's ``inline`` runner (in-process), its ``local`` runner (one
+process per task, every core) and ``hadoop`` (a real cluster over HDFS). It checks every
+log before any job starts, writes job 1's manifest, ships the logs to the tasks through
+mrjob's file shipping (local paths, or ``hdfs://`` URIs that stay where they are), hands
+job 1's output files to job 2 as its input and as side files, and writes
+
+- ``DIR/global_map.json`` and ``DIR/local_maps/robot-<id>.json`` (the format spec),
+- ``DIR/run.json``: parameters, runner, versions, and per job its wall time, task counts
+  and counters,
+
+all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything is done.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import sys
+import tempfile
+import time
+import zipfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ccslam import __version__
+from ccslam.errors import PipelineError
+from ccslam.logio import read_log, read_log_stream
+from ccslam.mapio import (
+    global_map_from_dict,
+    local_map_from_dict,
+    write_global_map,
+    write_local_map,
+)
+from ccslam.pipeline import manifest_lines
+from ccslam.records import GlobalMap, LocalMap
+
+log = logging.getLogger(__name__)
+
+RUNNERS = ("inline", "local", "hadoop")
+_REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    """Everything one ``ccslam run`` needs."""
+
+    logs: tuple[str, ...]
+    runner: str = "local"
+    master: int | None = None
+    particles: int = 100
+    tasks_per_robot: int = 100
+    seed: int = 0
+    overlap_threshold: int = 10
+    conf_paths: tuple[str, ...] = ()
+    hadoop_tmp_dir: str | None = None
+    extra_args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class JobReport:
+    """What one job did: wall time, tasks, counters."""
+
+    name: str
+    seconds: float
+    map_tasks: int
+    reduce_tasks: int
+    counters: list[dict[str, dict[str, int]]]
+    application_ids: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """The outcome of a run, as written to ``DIR``."""
+
+    global_map: GlobalMap
+    local_maps: Mapping[int, LocalMap]
+    jobs: tuple[JobReport, ...]
+    run_info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class _Log:
+    robot: int
+    uri: str
+    task_name: str  # its name in a task's working folder
+
+
+def _is_uri(path: str) -> bool:
+    return "://" in path
+
+
+def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
+    """Split a stream of byte chunks into lines."""
+    rest = b""
+    for chunk in chunks:
+        rest += chunk
+        *whole, rest = rest.split(b"\n")
+        yield from whole
+    if rest:
+        yield rest
+
+
+def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]:
+    """Resolve LOGS (files, folders of ``*.jsonl``/``*.jsonl.gz``, ``hdfs://`` URIs) and
+    check each against the format before any job starts.
+
+    Robot ids must be unique among the logs; a folder with no log is an error.
+    """
+    found: list[tuple[str, Any]] = []
+    for p in paths:
+        if _is_uri(p):
+            from mrjob.fs.hadoop import HadoopFilesystem
+
+            fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
+            try:
+                robot_log = read_log_stream(_lines(fs.cat(p)), source=p)
+            except OSError as exc:  # mrjob raises IOError for a missing HDFS path
+                raise PipelineError(f"{p}: cannot read ({exc})") from exc
+            found.append((p, robot_log))
+            continue
+        path = Path(p)
+        if path.is_dir():
+            files = sorted(
+                f for f in path.iterdir() if f.name.endswith((".jsonl", ".jsonl.gz"))
+            )
+            if not files:
+                raise PipelineError(f"{p}: folder holds no *.jsonl or *.jsonl.gz log")
+            found.extend((str(f), read_log(f)) for f in files)
+        elif path.exists():
+            found.append((p, read_log(path)))
+        else:
+            raise PipelineError(f"{p}: no such log file or folder")
+    logs: dict[int, _Log] = {}
+    for uri, robot_log in found:
+        rid = robot_log.robot
+        if rid in logs:
+            raise PipelineError(
+                f"{uri}:1: robot ids must be unique among the logs of one run, "
+                f"robot {rid} is also {logs[rid].uri}"
+            )
+        suffix = ".jsonl.gz" if uri.endswith(".gz") else ".jsonl"
+        logs[rid] = _Log(rid, uri, f"robot-{rid}{suffix}")
+    return [logs[r] for r in sorted(logs)]
+
+
+def build_library_zip(dest: Path) -> Path:
+    """Zip the ``ccslam`` package for the tasks (mrjob ``py_files``): deterministic bytes."""
+    pkg = _REPO / "ccslam"
+    zpath = dest / "ccslam.zip"
+    with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
+        for f in sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("py.typed")):
+            info = zipfile.ZipInfo(str(f.relative_to(_REPO)), date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, f.read_bytes())
+    return zpath
+
+
+def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
+    args = ["-r", cfg.runner]
+    for c in cfg.conf_paths:
+        args += ["-c", c]
+    if cfg.runner != "inline":
+        args += ["--py-files", str(lib_zip)]
+    if cfg.runner == "hadoop" and cfg.hadoop_tmp_dir:
+        args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir]
+    return args + list(cfg.extra_args)
+
+
+def _counter(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
+    return sum(c.get(group, {}).get(name, 0) for c in counters)
+
+
+def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> JobReport:
+    """A job's figures; task counts from Hadoop's counters where the runner has them,
+    else the planned ones (mrjob's inline and local runners count no tasks)."""
+    counters = runner.counters()
+    app_ids = sorted(
+        {
+            str(li["step"]["application_id"])
+            for li in getattr(runner, "_log_interpretations", [])
+            if li.get("step", {}).get("application_id")
+        }
+    )
+    return JobReport(
+        name=name,
+        seconds=seconds,
+        map_tasks=_counter(counters, "Job Counters", "Launched map tasks") or maps,
+        reduce_tasks=_counter(counters, "Job Counters", "Launched reduce tasks") or reduces,
+        counters=counters,
+        application_ids=tuple(app_ids),
+    )
+
+
+def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
+    """Run both jobs; ``workdir`` holds the manifest and the library zip meanwhile."""
+    from jobs.global_map import GlobalMapJob
+    from jobs.local_maps import LocalMapsJob
+
+    if cfg.runner not in RUNNERS:
+        raise PipelineError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+    logs = find_logs(cfg.logs)
+    if not logs:
+        raise PipelineError("no logs given")
+    robots = [lg.robot for lg in logs]
+    master = robots[0] if cfg.master is None else cfg.master
+    if master not in robots:
+        raise PipelineError(f"--master {master} is not among the logs' robots {robots}")
+
+    manifest = workdir / "manifest.txt"
+    lines = manifest_lines(
+        {lg.robot: lg.task_name for lg in logs},
+        particles=cfg.particles,
+        tasks_per_robot=cfg.tasks_per_robot,
+        seed=cfg.seed,
+    )
+    manifest.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    base = _runner_args(cfg, build_library_zip(workdir))
+
+    # ---- job 1: local maps; the logs reach the tasks by mrjob's file shipping
+    files: list[str] = []
+    for lg in logs:
+        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
+        files += ["--files", f"{uri}#{lg.task_name}"]
+    job1 = LocalMapsJob(
+        [*base, *files, "--jobconf", f"mapreduce.job.reduces={len(robots)}", str(manifest)]
+    )
+    log.info(
+        "job 1/2 local maps: %d robots x %d map tasks of %d particles (%s runner)",
+        len(robots), cfg.tasks_per_robot, cfg.particles // cfg.tasks_per_robot, cfg.runner,
+    )
+    t0 = time.perf_counter()
+    with job1.make_runner() as runner1:
+        runner1.run()
+        local_maps: dict[int, LocalMap] = {}
+        for robot, candidate in job1.parse_output(runner1.cat_output()):
+            local_maps[int(robot)] = local_map_from_dict(candidate["local_map"], f"robot {robot}")
+        missing = sorted(set(robots) - set(local_maps))
+        if missing:
+            raise PipelineError(f"job 1 produced no local map for robots {missing}")
+        report1 = _report("local_maps", time.perf_counter() - t0, runner1, len(lines),
+                          len(robots))
+        log.info("job 1/2 done in %.1f s: %s", report1.seconds, ", ".join(
+            f"robot {r} {len(m.sig)} landmarks" for r, m in sorted(local_maps.items())))
+
+        # ---- job 2: input = job 1's output files, also shipped whole to every task
+        out1 = runner1.get_output_dir()
+        parts = sorted(p for p in runner1.fs.ls(out1) if os.path.basename(p).startswith("part-"))
+        side: list[str] = []
+        for p in parts:
+            side += ["--local-maps", p]
+        job2 = GlobalMapJob(
+            [*base, "--master", str(master), "--overlap-threshold", str(cfg.overlap_threshold),
+             "--seed", str(cfg.seed), *side, *parts]
+        )
+        log.info("job 2/2 global map: %d followers to align to master robot %d",
+                 len(robots) - 1, master)
+        t0 = time.perf_counter()
+        with job2.make_runner() as runner2:
+            runner2.run()
+            docs = [doc for _, doc in job2.parse_output(runner2.cat_output())]
+            if len(docs) != 1:
+                raise PipelineError(f"job 2 produced {len(docs)} global maps, expected 1")
+            global_map = global_map_from_dict(docs[0], "job 2 output")
+            report2 = _report("global_map", time.perf_counter() - t0, runner2, len(robots), 1)
+    log.info("job 2/2 done in %.1f s: %d landmarks merged", report2.seconds, len(global_map.sig))
+    return RunResult(global_map=global_map, local_maps=local_maps, jobs=(report1, report2))
+
+
+def versions() -> dict[str, str]:
+    """Versions of what the run used."""
+    import mrjob
+    import numpy
+    import scipy
+
+    return {
+        "ccslam": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "mrjob": mrjob.__version__,
+    }
+
+
+def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict[str, Any]:
+    """``run.json``: parameters, runner, per-job figures, versions."""
+    return {
+        "format": "ccslam-run",
+        "version": 1,
+        "parameters": {
+            "logs": list(cfg.logs),
+            "scenario": scenario,
+            "master": result.global_map.master,
+            "particles": cfg.particles,
+            "tasks_per_robot": cfg.tasks_per_robot,
+            "seed": cfg.seed,
+            "overlap_threshold": cfg.overlap_threshold,
+        },
+        "runner": cfg.runner,
+        "jobs": [
+            {
+                "name": j.name,
+                "seconds": round(j.seconds, 3),
+                "map_tasks": j.map_tasks,
+                "reduce_tasks": j.reduce_tasks,
+                "counters": j.counters,
+                "application_ids": list(j.application_ids),
+            }
+            for j in result.jobs
+        ],
+        "versions": versions(),
+        "argv": sys.argv,
+    }
+
+
+def write_outputs(out: Path, cfg: RunConfig, result: RunResult, *, scenario: str | None) -> None:
+    """Write ``global_map.json``, ``local_maps/`` and ``run.json`` into ``out``."""
+    (out / "local_maps").mkdir(parents=True, exist_ok=True)
+    for robot, local_map in sorted(result.local_maps.items()):
+        write_local_map(out / "local_maps" / f"robot-{robot}.json", local_map)
+    write_global_map(out / "global_map.json", result.global_map)
+    info = run_info(cfg, result, scenario=scenario)
+    (out / "run.json").write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
+
+
+def default_workdir() -> tempfile.TemporaryDirectory[str]:
+    """A scratch folder for the manifest and the library zip."""
+    return tempfile.TemporaryDirectory(prefix="ccslam-run-")

@@ -1,0 +1,1 @@
+"""The mrjob jobs: thin classes over :mod:`ccslam.pipeline`."""

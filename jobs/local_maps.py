@@ -1,0 +1,69 @@
+"""Job 1: local maps. One map task per manifest line runs a FastSLAM 2.0 island; a
+combiner and one reducer per robot keep the local map with the highest weight.
+
+Run through ``ccslam run`` (which writes the manifest and ships the logs); by hand::
+
+    python jobs/local_maps.py -r inline --files robot-1.jsonl manifest.txt
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+from mrjob.job import MRJob
+from mrjob.protocol import RawValueProtocol, StandardJSONProtocol
+
+from ccslam.logio import read_log
+from ccslam.mapio import local_map_to_dict
+from ccslam.pipeline import best_candidate, parse_manifest_line, run_task
+from ccslam.records import RobotLog
+
+Candidate = dict[str, Any]
+
+
+class LocalMapsJob(MRJob):
+    """Manifest lines in; ``robot -> {"task", "local_map"}`` out, one line per robot."""
+
+    INPUT_PROTOCOL = RawValueProtocol
+    INTERNAL_PROTOCOL = StandardJSONProtocol
+    OUTPUT_PROTOCOL = StandardJSONProtocol
+    # On Hadoop every manifest line is its own map task, and the mapper is handed the
+    # bare line (NLineInputFormat would otherwise prefix the byte offset as a key).
+    HADOOP_INPUT_FORMAT = "org.apache.hadoop.mapred.lib.NLineInputFormat"
+    JOBCONF = {  # noqa: RUF012 (mrjob reads it as a class attribute)
+        "mapreduce.input.lineinputformat.linespermap": "1",
+        "stream.map.input.ignoreKey": "true",
+    }
+
+    def mapper_init(self) -> None:
+        self._logs: dict[str, RobotLog] = {}
+
+    def mapper(self, _: None, line: str) -> Iterator[tuple[int, Candidate]]:
+        if not line.strip():
+            return
+        entry = parse_manifest_line(line)
+        if entry.log not in self._logs:  # read once per task
+            self._logs[entry.log] = read_log(entry.log)
+            log = self._logs[entry.log]
+            records = log.odom_t.size + log.lm_t.size + log.rb_t.size
+            self.increment_counter("ccslam", "log records read", records)
+        local_map = run_task(entry, self._logs[entry.log])
+        self.increment_counter("ccslam", "map tasks", 1)
+        self.increment_counter("ccslam", "particles", entry.particles)
+        self.increment_counter("ccslam", "resamplings", local_map.counts.get("resamplings", 0))
+        self.set_status(f"robot {entry.robot} task {entry.task} done")
+        yield entry.robot, {"task": entry.task, "local_map": local_map_to_dict(local_map)}
+
+    def combiner(self, robot: int, candidates: Iterable[Candidate]) -> Iterator[tuple[int, Any]]:
+        yield robot, best_candidate(candidates)
+
+    def reducer(self, robot: int, candidates: Iterable[Candidate]) -> Iterator[tuple[int, Any]]:
+        best = best_candidate(candidates)
+        self.increment_counter("ccslam", "local maps", 1)
+        self.increment_counter("ccslam", "landmarks", len(best["local_map"]["landmarks"]))
+        yield robot, best
+
+
+if __name__ == "__main__":
+    LocalMapsJob.run()

@@ -1,0 +1,130 @@
+"""The command line: help, simulate, validate, and run's refusals (nothing half-written)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from ccslam.cli import main
+
+
+def test_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("run", "simulate", "validate", "scenarios", "plot"):
+        assert command in out
+
+
+def test_run_help_names_every_option(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = capsys.readouterr().out
+    for option in ("--out", "--runner", "--master", "--particles", "--tasks-per-robot",
+                   "--seed", "--overlap-threshold", "--conf", "--force"):
+        assert option in out
+
+
+def test_simulate_then_validate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sim"
+    assert main(["simulate", "small-4robots", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "robot-1.jsonl", "robot-2.jsonl", "robot-3.jsonl", "robot-4.jsonl", "truth.json"]
+    capsys.readouterr()
+    assert main(["validate", *sorted(str(p) for p in out.glob("*.jsonl"))]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4
+    assert "robot 1, t 0.000 .. 75.000 s" in lines[0]
+    assert "met robots: 2, 3, 4" in lines[0]
+    # an existing folder is refused without --force, and left as it was
+    before = (out / "truth.json").read_bytes()
+    assert main(["simulate", "small-4robots", "--out", str(out)]) == 1
+    assert "already exists" in capsys.readouterr().err
+    assert (out / "truth.json").read_bytes() == before
+
+
+def test_validate_reports_file_line_and_rule(tmp_path: Path, small_logs: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "robot-2.jsonl"
+    lines = (small_logs / "robot-2.jsonl").read_text().splitlines()
+    lines[5] = lines[5].replace('"t":', '"t_":')
+    bad.write_text("\n".join(lines) + "\n")
+    assert main(["validate", str(small_logs / "robot-1.jsonl"), str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert f"{bad}:6:" in err
+    assert '"t"' in err
+    assert "1 of 2 logs invalid" in err
+
+
+def test_validate_refuses_duplicate_robot_ids(tmp_path: Path, small_logs: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    copy = tmp_path / "copy.jsonl"
+    shutil.copy(small_logs / "robot-1.jsonl", copy)
+    assert main(["validate", str(small_logs / "robot-1.jsonl"), str(copy)]) == 1
+    assert "robot ids must be unique" in capsys.readouterr().err
+
+
+def test_run_with_a_missing_log_fails_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    code = main(["run", str(tmp_path / "nope.jsonl"), "--out", str(out), "--runner", "inline"])
+    assert code == 1
+    assert "nope.jsonl: no such log file or folder" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_with_a_bad_log_fails_before_any_job_and_writes_nothing(
+    tmp_path: Path, small_logs: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    shutil.copy(small_logs / "robot-1.jsonl", logs)
+    text = (small_logs / "robot-2.jsonl").read_text().splitlines()
+    text[10] = "{not json"
+    (logs / "robot-2.jsonl").write_text("\n".join(text) + "\n")
+    out = tmp_path / "out"
+    code = main(["run", str(logs), "--out", str(out), "--runner", "inline"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert f"{logs / 'robot-2.jsonl'}:11:" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"]
+
+
+def test_run_refuses_an_existing_out_and_a_bad_split(
+    tmp_path: Path, small_logs: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "out").mkdir()
+    assert main(["run", str(small_logs), "--out", str(tmp_path / "out")]) == 1
+    assert "already exists" in capsys.readouterr().err
+    code = main(["run", str(small_logs), "--out", str(tmp_path / "o2"), "--runner", "inline",
+                 "--particles", "10", "--tasks-per-robot", "3"])
+    assert code == 1
+    assert "multiple of" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
+
+
+def test_run_writes_maps_run_json_and_plot(tmp_path: Path, small_logs: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    code = main(["run", str(small_logs), "--out", str(out), "--runner", "inline",
+                 "--particles", "4", "--tasks-per-robot", "2", "--seed", "3"])
+    assert code == 0
+    assert sorted(p.name for p in (out / "local_maps").iterdir()) == [
+        f"robot-{r}.json" for r in (1, 2, 3, 4)]
+    info = json.loads((out / "run.json").read_text())
+    assert info["runner"] == "inline"
+    assert info["parameters"]["tasks_per_robot"] == 2
+    assert [j["name"] for j in info["jobs"]] == ["local_maps", "global_map"]
+    assert info["jobs"][0]["map_tasks"] == 8
+    assert info["jobs"][0]["counters"][0]["ccslam"]["map tasks"] == 8
+    summary = capsys.readouterr().out
+    assert "robot 1: master" in summary
+    assert "global map:" in summary
+    assert main(["plot", str(out)]) == 0
+    png = out / "global_map.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,0 +1,101 @@
+"""The two mrjob jobs on the inline runner: empty input first, then real input, and job 2
+fed job 1's real output."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ccslam.errors import PipelineError
+from ccslam.mapio import global_map_from_dict, local_map_from_dict
+from ccslam.pipeline import manifest_lines
+from jobs.global_map import GlobalMapJob
+from jobs.local_maps import LocalMapsJob
+
+
+def run_job(job_cls: type, args: list[str]) -> list[tuple[Any, Any]]:
+    """Run a job on the inline runner and return its parsed output."""
+    job = job_cls(["-r", "inline", "--no-conf", *args])
+    with job.make_runner() as runner:
+        runner.run()
+        return list(job.parse_output(runner.cat_output()))
+
+
+def _manifest(tmp: Path, logs: Path, tasks: int, particles: int) -> tuple[Path, list[str]]:
+    lines = manifest_lines({r: f"robot-{r}.jsonl" for r in (1, 2, 3, 4)},
+                           particles=particles, tasks_per_robot=tasks, seed=0)
+    path = tmp / "manifest.txt"
+    path.write_text("\n".join(lines) + "\n")
+    files = []
+    for r in (1, 2, 3, 4):
+        files += ["--files", f"{logs / f'robot-{r}.jsonl'}#robot-{r}.jsonl"]
+    return path, files
+
+
+def test_job1_on_empty_input_emits_nothing(tmp_path: Path) -> None:
+    (tmp_path / "empty.txt").write_text("")
+    assert run_job(LocalMapsJob, [str(tmp_path / "empty.txt")]) == []
+
+
+def test_job2_on_empty_input_emits_nothing(tmp_path: Path) -> None:
+    (tmp_path / "empty.txt").write_text("")
+    assert run_job(GlobalMapJob, ["--master", "1", str(tmp_path / "empty.txt")]) == []
+
+
+def test_job1_keeps_one_map_per_robot_the_best_island(tmp_path: Path, small_logs: Path) -> None:
+    manifest, files = _manifest(tmp_path, small_logs, tasks=3, particles=3)
+    out = run_job(LocalMapsJob, [*files, str(manifest)])
+    assert sorted(robot for robot, _ in out) == [1, 2, 3, 4]
+    for robot, candidate in out:
+        local_map = local_map_from_dict(candidate["local_map"])
+        assert local_map.robot == robot
+        assert candidate["task"] in (0, 1, 2)
+        assert len(local_map.sig) > 10
+        assert local_map.sightings.t.size > 0
+    # the winner of each robot is the highest log weight among its islands
+    for robot, candidate in out:
+        single = tmp_path / f"single-{robot}.txt"
+        lines = [ln for ln in manifest.read_text().splitlines()
+                 if json.loads(ln)["robot"] == robot]
+        weights = []
+        for ln in lines:
+            single.write_text(ln + "\n")
+            ((_, c),) = run_job(LocalMapsJob, [*files, str(single)])
+            weights.append((c["local_map"]["log_weight"], c["task"]))
+        assert candidate["task"] == max(weights, key=lambda w: (w[0], -w[1]))[1]
+
+
+def test_job2_fed_job1_output_places_every_robot(tmp_path: Path, small_logs: Path) -> None:
+    manifest, files = _manifest(tmp_path, small_logs, tasks=1, particles=4)
+    out1 = tmp_path / "out1"
+    job = LocalMapsJob(["-r", "inline", "--no-conf", *files, "--output-dir", str(out1),
+                        str(manifest)])
+    with job.make_runner() as runner:
+        runner.run()
+    parts = sorted(str(p) for p in out1.glob("part-*"))
+    assert parts
+    side = [a for p in parts for a in ("--local-maps", p)]
+    ((key, doc),) = run_job(GlobalMapJob, ["--master", "1", *side, *parts])
+    assert key == "global_map"
+    g = global_map_from_dict(doc)
+    assert g.master == 1
+    assert sorted(g.placements) == [1, 2, 3, 4]
+    assert g.placements[1].method == "master"
+    assert {g.placements[r].method for r in (2, 3, 4)} <= {"ransac", "rendezvous", "unaligned"}
+    assert len(g.sig) > 30
+
+
+def test_job2_refuses_a_master_without_a_map(tmp_path: Path, small_logs: Path) -> None:
+    manifest, files = _manifest(tmp_path, small_logs, tasks=1, particles=1)
+    out1 = tmp_path / "out1"
+    job = LocalMapsJob(["-r", "inline", "--no-conf", *files, "--output-dir", str(out1),
+                        str(manifest)])
+    with job.make_runner() as runner:
+        runner.run()
+    parts = sorted(str(p) for p in out1.glob("part-*"))
+    side = [a for p in parts for a in ("--local-maps", p)]
+    with pytest.raises(PipelineError, match="master robot 9"):
+        run_job(GlobalMapJob, ["--master", "9", *side, *parts])
