@@ -26,6 +26,7 @@ from ccslam.records import RobotLog
 
 if TYPE_CHECKING:
     from ccslam.driver import RunResult
+    from ccslam.records import GlobalMap, Truth
 
 log = logging.getLogger("ccslam")
 
@@ -181,7 +182,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
             if truth is not None:
                 write_truth(tmp / "truth.json", truth)
     _print_run_summary(out, result)
+    if truth is not None:
+        _print_truth_errors(result.global_map, truth)
     return 0
+
+
+def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
+    from ccslam.metrics import global_map_errors
+
+    errors, rmse = global_map_errors(global_map, truth)
+    per_robot = ", ".join(
+        f"robot {rid} {d:.2f} m / {np.degrees(a):.2f} deg"
+        for rid, (d, a) in errors.items() if rid != global_map.master
+    )
+    print(f"against truth: landmark RMSE {rmse:.3f} m; placement errors: {per_robot or 'none'}")
 
 
 def _print_run_summary(out: Path, result: RunResult) -> None:

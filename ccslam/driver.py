@@ -106,6 +106,33 @@ def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
         yield rest
 
 
+def _is_log_name(name: str) -> bool:
+    return name.endswith((".jsonl", ".jsonl.gz"))
+
+
+def _read_uri_logs(uri: str, hadoop_bin: str | None) -> list[tuple[str, Any]]:
+    """Read and check the log at ``uri``, or every log in the folder it names."""
+    from mrjob.fs.hadoop import HadoopFilesystem
+
+    fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
+    try:
+        listed = sorted(fs.ls(uri))
+    except (OSError, ValueError) as exc:  # mrjob raises IOError for a failed hadoop call
+        raise PipelineError(f"{uri}: cannot list ({exc})") from exc
+    if not listed:
+        raise PipelineError(f"{uri}: no such log file or folder")
+    files = listed if len(listed) == 1 else [u for u in listed if _is_log_name(u)]
+    if not files:
+        raise PipelineError(f"{uri}: folder holds no *.jsonl or *.jsonl.gz log")
+    out = []
+    for f in files:
+        try:
+            out.append((f, read_log_stream(_lines(fs.cat(f)), source=f)))
+        except OSError as exc:
+            raise PipelineError(f"{f}: cannot read ({exc})") from exc
+    return out
+
+
 def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]:
     """Resolve LOGS (files, folders of ``*.jsonl``/``*.jsonl.gz``, ``hdfs://`` URIs) and
     check each against the format before any job starts.
@@ -115,20 +142,11 @@ def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]
     found: list[tuple[str, Any]] = []
     for p in paths:
         if _is_uri(p):
-            from mrjob.fs.hadoop import HadoopFilesystem
-
-            fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
-            try:
-                robot_log = read_log_stream(_lines(fs.cat(p)), source=p)
-            except OSError as exc:  # mrjob raises IOError for a missing HDFS path
-                raise PipelineError(f"{p}: cannot read ({exc})") from exc
-            found.append((p, robot_log))
+            found.extend(_read_uri_logs(p, hadoop_bin))
             continue
         path = Path(p)
         if path.is_dir():
-            files = sorted(
-                f for f in path.iterdir() if f.name.endswith((".jsonl", ".jsonl.gz"))
-            )
+            files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
             if not files:
                 raise PipelineError(f"{p}: folder holds no *.jsonl or *.jsonl.gz log")
             found.extend((str(f), read_log(f)) for f in files)
@@ -161,14 +179,46 @@ def build_library_zip(dest: Path) -> Path:
     return zpath
 
 
+def hadoop_binaries() -> tuple[str | None, str | None]:
+    """The ``hadoop`` launcher and streaming jar to use, or ``None`` to let mrjob search.
+
+    ``CCSLAM_HADOOP_BIN`` / ``CCSLAM_HADOOP_STREAMING_JAR`` (what ``hadoop/cluster env``
+    exports) win; else the project's own single-node cluster under ``.hadoop/`` if it was
+    assembled; else mrjob's own search (``$HADOOP_HOME``, ``$PATH``, ...).
+    """
+    hadoop_bin = os.environ.get("CCSLAM_HADOOP_BIN")
+    jar = os.environ.get("CCSLAM_HADOOP_STREAMING_JAR")
+    home = _REPO / ".hadoop"
+    if hadoop_bin is None and (home / "bin" / "hadoop").exists():
+        hadoop_bin = str(home / "bin" / "hadoop")
+    if jar is None and hadoop_bin is not None and hadoop_bin.startswith(str(home)):
+        jars = sorted((home / "share" / "hadoop" / "tools" / "lib").glob("hadoop-streaming-*.jar"))
+        jar = str(jars[0]) if jars else None
+    return hadoop_bin, jar
+
+
 def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
+    """mrjob switches common to both jobs.
+
+    On Hadoop, with no ``-c`` config of the user's, the tasks run this interpreter (the one
+    with numpy, scipy and mrjob) and find the project's cluster; a user's config decides
+    those itself. The library always travels as a zip on ``py_files``: a task's job
+    script is a symlink into YARN's file cache, so its folder is not importable.
+    """
     args = ["-r", cfg.runner]
     for c in cfg.conf_paths:
         args += ["-c", c]
     if cfg.runner != "inline":
         args += ["--py-files", str(lib_zip)]
-    if cfg.runner == "hadoop" and cfg.hadoop_tmp_dir:
-        args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir]
+    if cfg.runner == "hadoop":
+        if not cfg.conf_paths:
+            hadoop_bin, jar = hadoop_binaries()
+            args += ["--python-bin", sys.executable]
+            if hadoop_bin:
+                args += ["--hadoop-bin", hadoop_bin]
+            if jar:
+                args += ["--hadoop-streaming-jar", jar]
+        args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam"]
     return args + list(cfg.extra_args)
 
 
@@ -204,7 +254,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
 
     if cfg.runner not in RUNNERS:
         raise PipelineError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
-    logs = find_logs(cfg.logs)
+    logs = find_logs(cfg.logs, hadoop_binaries()[0] if cfg.runner == "hadoop" else None)
     if not logs:
         raise PipelineError("no logs given")
     robots = [lg.robot for lg in logs]

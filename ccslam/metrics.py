@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ccslam.errors import MetricError
 from ccslam.geometry import between, rotation, transform_to, wrap_angle
-from ccslam.records import LocalMap, RobotTruth, Truth
+from ccslam.records import GlobalMap, LocalMap, RobotTruth, Truth
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -229,3 +229,36 @@ def rigid_fit(source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = 
     theta = float(np.arctan2(cross, dot))
     d = tm - rotation(theta) @ sm
     return np.array([d[0], d[1], float(wrap_angle(theta))])
+
+
+def global_map_errors(
+    global_map: GlobalMap, truth: Truth
+) -> tuple[dict[int, tuple[float, float]], float]:
+    """How far a merged map is from the truth, in the master's frame (the global frame).
+
+    Returns
+    -------
+    transforms : robot id to ``(translation error m, rotation error rad)`` of its
+        placement against the true ``global_from_robot = between(start_master, start_r)``,
+        for every aligned robot (the master's is zero by construction).
+    landmark_rmse : RMSE of the merged landmarks against the true ones.
+    """
+    start_master = _robot_truth(truth, global_map.master).start
+    errors = {}
+    for rid, p in sorted(global_map.placements.items()):
+        if p.transform is None:
+            continue
+        true = between(start_master, _robot_truth(truth, rid).start)
+        errors[rid] = (
+            float(np.hypot(*(p.transform[:2] - true[:2]))),
+            float(abs(wrap_angle(p.transform[2] - true[2]))),
+        )
+    sig, xy = landmarks_in_local_frame(truth, global_map.master)
+    where = {int(s): i for i, s in enumerate(sig)}
+    missing = [int(s) for s in global_map.sig if int(s) not in where]
+    if missing:
+        raise MetricError(f"truth: no landmarks with signatures {missing[:10]}")
+    idx = np.array([where[int(s)] for s in global_map.sig], dtype=np.int64)
+    d = global_map.mean - xy[idx].reshape(-1, 2)
+    rmse = float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))) if len(idx) else float("nan")
+    return errors, rmse

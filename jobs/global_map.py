@@ -22,9 +22,11 @@ class GlobalMapJob(MRJob):
     INPUT_PROTOCOL = StandardJSONProtocol
     INTERNAL_PROTOCOL = StandardJSONProtocol
     OUTPUT_PROTOCOL = StandardJSONProtocol
+    # one map task per local map; the mapper is handed the bare line, as in job 1
     HADOOP_INPUT_FORMAT = "org.apache.hadoop.mapred.lib.NLineInputFormat"
     JOBCONF = {  # noqa: RUF012 (mrjob reads it as a class attribute)
         "mapreduce.input.lineinputformat.linespermap": "1",
+        "stream.map.input.ignoreKey": "true",
         "mapreduce.job.reduces": "1",
     }
 
