@@ -8,6 +8,7 @@ Run through ``ccslam run`` (which writes the manifest and ships the logs); by ha
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -48,7 +49,9 @@ class LocalMapsJob(MRJob):
             log = self._logs[entry.log]
             records = log.odom_t.size + log.lm_t.size + log.rb_t.size
             self.increment_counter("ccslam", "log records read", records)
+        t0 = time.perf_counter()
         local_map = run_task(entry, self._logs[entry.log])
+        self.increment_counter("ccslam", "filter ms", round(1000 * (time.perf_counter() - t0)))
         self.increment_counter("ccslam", "map tasks", 1)
         self.increment_counter("ccslam", "particles", entry.particles)
         self.increment_counter("ccslam", "resamplings", local_map.counts.get("resamplings", 0))

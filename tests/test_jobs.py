@@ -68,16 +68,21 @@ def test_job1_keeps_one_map_per_robot_the_best_island(tmp_path: Path, small_logs
         assert candidate["task"] == max(weights, key=lambda w: (w[0], -w[1]))[1]
 
 
-def test_job2_fed_job1_output_places_every_robot(tmp_path: Path, small_logs: Path) -> None:
-    manifest, files = _manifest(tmp_path, small_logs, tasks=1, particles=4)
+def _job1_output(tmp_path: Path, logs: Path, particles: int) -> tuple[list[str], list[str]]:
+    """Run job 1 (one task per robot) and return its part files and job 2's side-file args."""
+    manifest, files = _manifest(tmp_path, logs, tasks=1, particles=particles)
     out1 = tmp_path / "out1"
     job = LocalMapsJob(["-r", "inline", "--no-conf", *files, "--output-dir", str(out1),
                         str(manifest)])
     with job.make_runner() as runner:
         runner.run()
     parts = sorted(str(p) for p in out1.glob("part-*"))
+    return parts, [a for p in parts for a in ("--local-maps", p)]
+
+
+def test_job2_fed_job1_output_places_every_robot(tmp_path: Path, small_logs: Path) -> None:
+    parts, side = _job1_output(tmp_path, small_logs, particles=4)
     assert parts
-    side = [a for p in parts for a in ("--local-maps", p)]
     ((key, doc),) = run_job(GlobalMapJob, ["--master", "1", *side, *parts])
     assert key == "global_map"
     g = global_map_from_dict(doc)
@@ -89,13 +94,6 @@ def test_job2_fed_job1_output_places_every_robot(tmp_path: Path, small_logs: Pat
 
 
 def test_job2_refuses_a_master_without_a_map(tmp_path: Path, small_logs: Path) -> None:
-    manifest, files = _manifest(tmp_path, small_logs, tasks=1, particles=1)
-    out1 = tmp_path / "out1"
-    job = LocalMapsJob(["-r", "inline", "--no-conf", *files, "--output-dir", str(out1),
-                        str(manifest)])
-    with job.make_runner() as runner:
-        runner.run()
-    parts = sorted(str(p) for p in out1.glob("part-*"))
-    side = [a for p in parts for a in ("--local-maps", p)]
+    parts, side = _job1_output(tmp_path, small_logs, particles=1)
     with pytest.raises(PipelineError, match="master robot 9"):
         run_job(GlobalMapJob, ["--master", "9", *side, *parts])
