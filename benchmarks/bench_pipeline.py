@@ -1,9 +1,11 @@
 """Wall time of ``ccslam run`` per runner, scenario and split, and where it goes.
 
 For each (scenario, runner, split) it simulates the scenario, runs both jobs through the
-driver and prints: each job's wall time, the time inside the filter (job 1's ``filter ms``
-counter, summed over its map tasks), the rest (the runner's overhead: processes, shipping,
-(de)serialising, the shuffle), and the ratio of 4 robots to 1 robot.
+driver and prints: each job's wall time; the time inside the filter (job 1's ``filter ms``
+counter, summed over its map tasks: core-seconds); the filter's share of the core-seconds
+job 1 had (its wall time times the workers: 1 inline, every core on the local runner), the
+rest being the runner's overhead (processes, shipping, (de)serialising, the shuffle); and
+the ratio of 4 robots to 1 robot.
 
     .venv/bin/python benchmarks/bench_pipeline.py
     .venv/bin/python benchmarks/bench_pipeline.py --runners hadoop --splits 100x1 10x10 \\
@@ -84,7 +86,10 @@ def main() -> None:
                     m, k = (int(x) for x in split.split("x"))
                     row = run_one(scenario, runner, (m, k), Path(work))
                     rows.append(row)
+                    workers = {"inline": 1, "local": os.cpu_count() or 1}.get(runner)
                     extra = ""
+                    if workers:
+                        extra = f"  filter share {row['filter'] / (row['job1'] * workers):.0%}"
                     if "task_mean" in row:
                         extra = (f"  map task mean {row['task_mean']:.1f} s "
                                  f"(filter {row['task_filter_mean']:.2f} s)")
@@ -92,8 +97,7 @@ def main() -> None:
                         f"{scenario:16} {runner:7} {row['split']:>6}  "
                         f"{row['maps1']:4d} map tasks  total {row['wall']:7.1f} s  "
                         f"job1 {row['job1']:7.1f} s  job2 {row['job2']:5.1f} s  "
-                        f"filter {row['filter']:7.1f} s  "
-                        f"overhead {row['job1'] - row['filter']:7.1f} s{extra}", flush=True)
+                        f"filter {row['filter']:7.1f} core-s{extra}", flush=True)
     by = {(r["scenario"], r["runner"], r["split"]): r for r in rows}
     for (scenario, runner, split), r in sorted(by.items()):
         if "-4robots" in scenario:

@@ -15,12 +15,14 @@ all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import platform
 import sys
 import tempfile
+import threading
 import time
 import zipfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -247,6 +249,40 @@ def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> 
     )
 
 
+class _TaskProgress(threading.Thread):
+    """Logs how many of job 1's map tasks are done, on mrjob's inline and local runners.
+
+    Those runners show no progress of their own; each finished task has said
+    ``reporter:status:robot R task T done`` (mrjob's ``set_status``) into its stderr file
+    under the runner's temp folder, which this thread counts every few seconds. (Hadoop
+    prints its own ``map X% reduce Y%``.)
+    """
+
+    def __init__(self, runner: Any, total: int, every: float = 5.0) -> None:
+        super().__init__(daemon=True)
+        self.runner, self.total, self.every = runner, total, every
+        self.halt = threading.Event()
+
+    def done(self) -> int:
+        try:
+            tmp = Path(self.runner._get_local_tmp_dir())
+        except (AttributeError, OSError):
+            return 0
+        n = 0
+        for err in tmp.glob("step/000/mapper/*/stderr"):
+            with contextlib.suppress(OSError):
+                n += err.read_bytes().count(b"reporter:status:robot ")
+        return n
+
+    def run(self) -> None:
+        last = -1
+        while not self.halt.wait(self.every):
+            n = self.done()
+            if n != last:
+                log.info("job 1/2: %d of %d map tasks done", n, self.total)
+                last = n
+
+
 def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
     """Run both jobs; ``workdir`` holds the manifest and the library zip meanwhile."""
     from jobs.global_map import GlobalMapJob
@@ -280,13 +316,22 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
     job1 = LocalMapsJob(
         [*base, *files, "--jobconf", f"mapreduce.job.reduces={len(robots)}", str(manifest)]
     )
+    per_task = cfg.particles // cfg.tasks_per_robot
     log.info(
-        "job 1/2 local maps: %d robots x %d map tasks of %d particles (%s runner)",
-        len(robots), cfg.tasks_per_robot, cfg.particles // cfg.tasks_per_robot, cfg.runner,
+        "job 1/2 local maps: %d robots x %d map tasks of %d particle%s (%s runner)",
+        len(robots), cfg.tasks_per_robot, per_task, "" if per_task == 1 else "s", cfg.runner,
     )
     t0 = time.perf_counter()
     with job1.make_runner() as runner1:
-        runner1.run()
+        progress = _TaskProgress(runner1, len(lines)) if cfg.runner != "hadoop" else None
+        if progress is not None:
+            progress.start()
+        try:
+            runner1.run()
+        finally:
+            if progress is not None:
+                progress.halt.set()
+                progress.join()
         local_maps: dict[int, LocalMap] = {}
         for robot, candidate in job1.parse_output(runner1.cat_output()):
             local_maps[int(robot)] = local_map_from_dict(candidate["local_map"], f"robot {robot}")
