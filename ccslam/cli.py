@@ -150,7 +150,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ccslam-run-")))
         logs = list(args.logs)
-        truth = None
+        truth: Truth | None = None
         scenario_name = None
         if not logs:
             from ccslam.scenario import load_scenario
@@ -166,6 +166,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             truth = sim.truth
             log.info("no logs given: simulated scenario %s (%d robots)", scenario.name,
                      len(sim.logs))
+        else:
+            truth = _truth_beside(logs)
         cfg = RunConfig(
             logs=tuple(logs),
             runner=args.runner,
@@ -187,10 +189,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _truth_beside(logs: Sequence[str]) -> Truth | None:
+    """The ``truth.json`` that ``ccslam simulate`` wrote beside the logs, if there is one."""
+    from ccslam.mapio import read_truth
+
+    for p in logs:
+        path = Path(p)
+        folder = path if path.is_dir() else path.parent
+        if "://" not in p and (folder / "truth.json").exists():
+            log.info("scoring against %s", folder / "truth.json")
+            return read_truth(folder / "truth.json")
+    return None
+
+
 def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
+    from ccslam.errors import MetricError
     from ccslam.metrics import global_map_errors
 
-    errors, rmse = global_map_errors(global_map, truth)
+    try:
+        errors, rmse = global_map_errors(global_map, truth)
+    except MetricError as exc:
+        log.warning("not scored against the truth: %s", exc)
+        return
     per_robot = ", ".join(
         f"robot {rid} {d:.2f} m / {np.degrees(a):.2f} deg"
         for rid, (d, a) in errors.items() if rid != global_map.master

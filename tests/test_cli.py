@@ -125,6 +125,9 @@ def test_run_writes_maps_run_json_and_plot(tmp_path: Path, small_logs: Path,
     summary = capsys.readouterr().out
     assert "robot 1: master" in summary
     assert "global map:" in summary
+    # the logs' folder holds the simulation's truth: the run is scored and keeps a copy
+    assert "against truth: landmark RMSE" in summary
+    assert (out / "truth.json").read_bytes() == (small_logs / "truth.json").read_bytes()
     assert main(["plot", str(out)]) == 0
     png = out / "global_map.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
