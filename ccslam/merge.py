@@ -107,9 +107,9 @@ def merge_maps(
        ``S = (sum_i S_i^-1)^-1``, ``m = S sum_i S_i^-1 m_i``: for two estimates exactly
        eqs. 10-11 (``S = S_1 - S_1 (S_1 + S_2)^-1 S_1``, ``m = m_1 + S_1 (S_1 + S_2)^-1
        (m_2 - m_1)``), written symmetrically in the two.
-    3. ``GlobalMap.robots`` lists, per landmark, the robots whose estimates were fused into
-       it; a robot whose estimate was dropped as a conflict is not listed there (it is
-       counted in ``conflicts``).
+    3. ``GlobalMap.robots`` lists, per landmark, every aligned robot whose local map held
+       it (the format spec's meaning), fused or dropped as a conflict alike; the conflicts
+       are counted in ``conflicts``.
 
     The fusion treats the estimates as independent; the alignment uncertainty a robot adds
     to all its landmarks is in fact shared by them, which this ignores.
@@ -201,7 +201,7 @@ def merge_maps(
     out_cov = 0.5 * (out_cov + np.swapaxes(out_cov, 1, 2))
     out_mean = np.einsum("gab,gb->ga", out_cov, acc_eta)
     robots = tuple(
-        tuple(sorted(int(x) for x in robot[a : a + n][joined[a : a + n]]))
+        tuple(sorted(int(x) for x in robot[a : a + n]))
         for a, n in zip(start.tolist(), group_size.tolist(), strict=True)
     )
     return GlobalMap(

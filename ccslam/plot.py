@@ -68,9 +68,9 @@ def plot_global_map(
     ax.set_aspect("equal")
     ax.set_xlabel("x [m] (master robot's frame)")
     ax.set_ylabel("y [m]")
-    fused = sum(1 for r in g.robots if len(r) > 1)
-    ax.set_title(title or f"global map: {len(g.sig)} landmarks, {fused} fused (black), "
-                 f"master robot {g.master}")
+    shared = sum(1 for r in g.robots if len(r) > 1)
+    ax.set_title(title or f"global map: {len(g.sig)} landmarks, {shared} seen by several "
+                 f"robots (black), master robot {g.master}")
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, lw=0.3)
     fig.tight_layout()

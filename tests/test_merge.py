@@ -148,7 +148,7 @@ def test_a_conflict_keeps_the_better_determined_estimate() -> None:
     assert gm.conflicts == 2  # robots 1 and 3 disagree with robot 2's landmark 5
     assert np.allclose(gm.mean[0], [4.0, 0.0])
     assert np.allclose(gm.cov[0], tight[0])
-    assert gm.robots == ((2,), (1, 2))
+    assert gm.robots == ((1, 2, 3), (1, 2))  # every robot whose map held it (format spec)
     assert np.allclose(gm.mean[1], [3.025, 3.0])
 
 
