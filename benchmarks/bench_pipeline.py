@@ -103,9 +103,11 @@ def main() -> None:
         if "-4robots" in scenario:
             one = by.get((scenario.replace("-4robots", "-1robot"), runner, split))
             if one:
+                ratio = r["wall"] / one["wall"]
+                change = f"{100 * (1 - ratio):.0f}% less" if ratio < 1 else (
+                    f"{100 * (ratio - 1):.0f}% more")
                 print(f"4 robots / 1 robot, {scenario.split('-')[0]} {runner} {split}: "
-                      f"{r['wall'] / one['wall']:.2f} of the time "
-                      f"({100 * (1 - r['wall'] / one['wall']):.0f}% less)")
+                      f"{ratio:.2f} of the time ({change})")
 
 
 if __name__ == "__main__":
