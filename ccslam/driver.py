@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import threading
@@ -228,6 +229,20 @@ def _counter(counters: list[dict[str, dict[str, int]]], group: str, name: str) -
     return sum(c.get(group, {}).get(name, 0) for c in counters)
 
 
+def _run_runner(runner: Any, what: str, runner_name: str) -> None:
+    """``runner.run()``, with mrjob's and Hadoop's failures turned into a PipelineError.
+
+    mrjob has already logged the probable cause (a task's traceback) by then.
+    """
+    from mrjob.step import StepFailedException
+
+    try:
+        runner.run()
+    except (StepFailedException, OSError, subprocess.CalledProcessError) as exc:
+        hint = " (is the cluster up? hadoop/cluster status)" if runner_name == "hadoop" else ""
+        raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {exc}") from exc
+
+
 def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> JobReport:
     """A job's figures; task counts from Hadoop's counters where the runner has them,
     else the planned ones (mrjob's inline and local runners count no tasks)."""
@@ -327,7 +342,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         if progress is not None:
             progress.start()
         try:
-            runner1.run()
+            _run_runner(runner1, "job 1 (local maps)", cfg.runner)
         finally:
             if progress is not None:
                 progress.halt.set()
@@ -357,7 +372,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
                  len(robots) - 1, master)
         t0 = time.perf_counter()
         with job2.make_runner() as runner2:
-            runner2.run()
+            _run_runner(runner2, "job 2 (global map)", cfg.runner)
             docs = [doc for _, doc in job2.parse_output(runner2.cat_output())]
             if len(docs) != 1:
                 raise PipelineError(f"job 2 produced {len(docs)} global maps, expected 1")

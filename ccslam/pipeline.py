@@ -28,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from ccslam.align import align_pair, pair_alignment_from_dict, pair_alignment_to_dict, place_robots
 from ccslam.errors import PipelineError
+from ccslam.fastslam2 import run_island
+from ccslam.merge import merge_maps
 from ccslam.records import GlobalMap, LocalMap, RobotLog
 
 
@@ -99,8 +102,6 @@ def task_rng(seed: int, *ids: int) -> np.random.Generator:
 
 def run_task(entry: ManifestEntry, robot_log: RobotLog) -> LocalMap:
     """Job 1's mapper: one FastSLAM 2.0 island over the robot's log."""
-    from ccslam.fastslam2 import run_island
-
     if robot_log.robot != entry.robot:
         raise PipelineError(
             f"{robot_log.source}: the manifest says robot {entry.robot}, "
@@ -150,8 +151,6 @@ def align_robot(
     target), the master's first. The master's own task aligns nothing: every edge of
     the graph has a follower as its source, so the master is never one.
     """
-    from ccslam.align import align_pair, pair_alignment_to_dict
-
     if robot not in maps:
         raise PipelineError(f"robot {robot} has no local map among {sorted(maps)}")
     if robot == master:
@@ -176,9 +175,6 @@ def merge_global(
     maps: Mapping[int, LocalMap], pairs: Iterable[Mapping[str, Any]], *, master: int
 ) -> GlobalMap:
     """Job 2's reducer: place every robot through the alignment graph, then merge."""
-    from ccslam.align import pair_alignment_from_dict, place_robots
-    from ccslam.merge import merge_maps
-
     if master not in maps:
         raise PipelineError(f"master robot {master} is not among the robots {sorted(maps)}")
     placements = place_robots(

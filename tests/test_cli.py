@@ -131,3 +131,16 @@ def test_run_writes_maps_run_json_and_plot(tmp_path: Path, small_logs: Path,
     assert main(["plot", str(out)]) == 0
     png = out / "global_map.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_on_an_unreachable_hadoop_fails_cleanly(
+    tmp_path: Path, small_logs: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("CCSLAM_HADOOP_BIN", str(tmp_path / "no-such-hadoop"))
+    out = tmp_path / "out"
+    code = main(["run", str(small_logs), "--out", str(out), "--runner", "hadoop",
+                 "--particles", "1", "--tasks-per-robot", "1"])
+    assert code == 1
+    assert "job 1 (local maps) failed on the hadoop runner" in capsys.readouterr().err
+    assert not out.exists()
