@@ -47,7 +47,9 @@ known, every particle has seen the same landmarks, so the seen ones are exactly 
 ``n_seen`` slots (a count, not a per-particle mask or a sentinel value). The store is one
 growable array ``lm : (P, capacity, 5)`` of ``[x, y, sxx, sxy, syy]``, doubled when full;
 it is unpacked to ``lm_mean (P, L, 2)`` and ``lm_cov (P, L, 2, 2)`` at the end. Resampling
-index-copies the particle arrays, so duplicates share no memory.
+index-copies the particle arrays, so duplicates share no memory; the pose histories are not
+copied at each resampling but traced back through the resampling indices once, at the end
+(:func:`_trace_paths`).
 """
 
 from __future__ import annotations
@@ -343,6 +345,18 @@ class _Innovation(NamedTuple):
     det: FloatArray
 
 
+def _wrap(angle: FloatArray) -> FloatArray:
+    """``wrap_angle(angle)``, short-cut when every angle is inside ``(-pi, pi)`` already.
+
+    :func:`wrap_angle` returns such angles bit for bit, so the result is the same; the
+    short cut saves its seven numpy calls in many steps (headings are unwrapped, so a
+    residual falls outside once the robot's heading is past +-pi; then the cut costs two).
+    """
+    if bool((np.abs(angle) < np.pi).all()):
+        return angle
+    return wrap_angle(angle)
+
+
 def _innovation(lm: FloatArray, pose: _Pose, obs: _Obs, var_r: float, var_b: float) -> _Innovation:
     """Innovation of ``obs`` against landmark EKFs ``lm (P, K, 5)`` from poses ``(P, 1)``."""
     x, y, th = pose
@@ -353,7 +367,7 @@ def _innovation(lm: FloatArray, pose: _Pose, obs: _Obs, var_r: float, var_b: flo
     h11, h12 = ddx / r, ddy / r
     h21, h22 = -ddy / q, ddx / q
     res_r = obs.range - r
-    res_b = wrap_angle(obs.bearing - np.arctan2(ddy, ddx) + th)
+    res_b = _wrap(obs.bearing - np.arctan2(ddy, ddx) + th)
     a, b, c = lm[..., 2], lm[..., 3], lm[..., 4]
     e11, e12 = h11 * a + h12 * b, h11 * b + h12 * c
     e21, e22 = h21 * a + h22 * b, h21 * b + h22 * c
@@ -374,16 +388,13 @@ def _ekf_update(lm: FloatArray, inn: _Innovation) -> FloatArray:
     k12 = (i.e21 * i.s11 - i.e11 * i.s12) / i.det
     k21 = (i.e12 * i.s22 - i.e22 * i.s12) / i.det
     k22 = (i.e22 * i.s11 - i.e12 * i.s12) / i.det
-    return np.stack(
-        [
-            lm[..., 0] + k11 * i.res_r + k12 * i.res_b,
-            lm[..., 1] + k21 * i.res_r + k22 * i.res_b,
-            lm[..., 2] - (k11 * i.e11 + k12 * i.e21),
-            lm[..., 3] - (k11 * i.e12 + k12 * i.e22),
-            lm[..., 4] - (k21 * i.e12 + k22 * i.e22),
-        ],
-        axis=-1,
-    )
+    out = np.empty(lm.shape)
+    out[..., 0] = lm[..., 0] + k11 * i.res_r + k12 * i.res_b
+    out[..., 1] = lm[..., 1] + k21 * i.res_r + k22 * i.res_b
+    out[..., 2] = lm[..., 2] - (k11 * i.e11 + k12 * i.e21)
+    out[..., 3] = lm[..., 3] - (k11 * i.e12 + k12 * i.e22)
+    out[..., 4] = lm[..., 4] - (k21 * i.e12 + k22 * i.e22)
+    return out
 
 
 def _log_likelihood(inn: _Innovation) -> FloatArray:
@@ -391,7 +402,7 @@ def _log_likelihood(inn: _Innovation) -> FloatArray:
     i = inn
     maha = (i.s22 * i.res_r**2 - 2.0 * i.s12 * i.res_r * i.res_b + i.s11 * i.res_b**2) / i.det
     k = i.det.shape[-1]
-    total: FloatArray = np.sum(maha + np.log(i.det), axis=-1)
+    total: FloatArray = (maha + np.log(i.det)).sum(axis=-1)
     out: FloatArray = -0.5 * total - k * _LOG_2PI
     return out
 
@@ -502,7 +513,8 @@ def run_filter(
     use_fs2 = proposal == "fastslam2"
 
     x, y, th = np.zeros(P), np.zeros(P), np.zeros(P)
-    hist = np.empty((P, n_steps, 3))
+    poses_at = np.empty((n_steps, 3, P))  # step k's poses, as indexed at step k
+    ancestry: list[tuple[int, IntArray]] = []
     lm = np.empty((P, min(_INITIAL_CAPACITY, max(sch.slot_sig.size, 1)), 5))
     n_seen = 0
     log_w = np.full(P, -math.log(P))
@@ -543,20 +555,18 @@ def run_filter(
             u21, u22 = w12 * j11 + w22 * j21, w12 * j12 + w22 * j22
             f1 = w11 * inn.res_r + w12 * inn.res_b  # W r
             f2 = w12 * inn.res_r + w22 * inn.res_b
-            sums = np.stack(
-                [
-                    j11 * u11 + j21 * u21,
-                    j11 * u12 + j21 * u22,
-                    j11 * w12 + j21 * w22,
-                    j12 * u12 + j22 * u22,
-                    j12 * w12 + j22 * w22,
-                    w22,
-                    j11 * f1 + j21 * f2,
-                    j12 * f1 + j22 * f2,
-                    f2,
-                    inn.res_r * f1 + inn.res_b * f2 + np.log(inn.det),
-                ]
-            ).sum(axis=2)
+            terms = np.empty((10, *inn.det.shape))  # summed over the group's landmarks
+            terms[0] = j11 * u11 + j21 * u21
+            terms[1] = j11 * u12 + j21 * u22
+            terms[2] = j11 * w12 + j21 * w22
+            terms[3] = j12 * u12 + j22 * u22
+            terms[4] = j12 * w12 + j22 * w22
+            terms[5] = w22
+            terms[6] = j11 * f1 + j21 * f2
+            terms[7] = j12 * f1 + j22 * f2
+            terms[8] = f2
+            terms[9] = inn.res_r * f1 + inn.res_b * f2 + np.log(inn.det)
+            sums = terms.sum(axis=2)
             a11 = 1.0 + sums[0]
             a12 = sums[1]
             a13 = l33 * sums[2]
@@ -624,9 +634,9 @@ def run_filter(
                 inc = more if inc is None else inc + more
                 lm[:, extra.slots] = _ekf_update(lmk, inn)
 
-        hist[:, k, 0] = x
-        hist[:, k, 1] = y
-        hist[:, k, 2] = th
+        poses_at[k, 0] = x
+        poses_at[k, 1] = y
+        poses_at[k, 2] = th
 
         if inc is None:
             continue
@@ -638,19 +648,20 @@ def run_filter(
                 f"{log.source} (robot {log.robot}) t={sch.t[k]}: importance weights "
                 f"are {top} for every particle (degenerate landmark geometry)"
             )
-        lse = top + math.log(float(np.sum(np.exp(total - top)))) if P > 1 else top
+        lse = top + math.log(float(np.exp(total - top).sum())) if P > 1 else top
         log_evidence += lse
         log_w = total - lse
         if P > 1 and k < n_steps - 1:
-            ess = 1.0 / float(np.sum(np.exp(2.0 * log_w)))
+            ess = 1.0 / float(np.exp(2.0 * log_w).sum())
             if ess < ess_floor:
                 idx = systematic_resample(log_w, rng)
                 x, y, th = x[idx], y[idx], th[idx]
                 lm[:, :n_seen] = lm[idx, :n_seen]
-                hist[:, : k + 1] = hist[idx, : k + 1]
+                ancestry.append((k, idx))
                 log_w = np.full(P, -math.log(P))
                 resamplings += 1
 
+    hist = _trace_paths(poses_at, ancestry)
     hist[..., 2] = wrap_angle(hist[..., 2])
     store = lm[:, :n_seen]
     lm_mean = np.ascontiguousarray(store[..., :2])
@@ -676,6 +687,36 @@ def run_filter(
             P=P,
         ),
     )
+
+
+def _trace_paths(poses_at: FloatArray, ancestry: list[tuple[int, IntArray]]) -> FloatArray:
+    """Every final particle's path, traced back through the resamplings.
+
+    Resampling at step ``k`` makes particle ``i`` a copy of particle ``idx[i]``, path
+    included; instead of copying the paths (``P x k x 3`` floats at every resampling) the
+    filter keeps each step's poses as the particles were indexed at that step and the
+    resampling indices, and the paths are gathered here once, in one pass backwards.
+
+    Parameters
+    ----------
+    poses_at : (T, 3, P) ``[x, y, theta]`` of particle ``i`` at step ``k``, indexed as at
+        step ``k`` (before that step's resampling).
+    ancestry : ``(k, idx)`` per resampling in step order, ``idx (P,)`` its indices.
+
+    Returns
+    -------
+    (P, T, 3) the path of each particle of the final set.
+    """
+    n_steps, _, P = poses_at.shape
+    hist = np.empty((P, n_steps, 3))
+    line: IntArray = np.arange(P)  # final particle i's ancestor, in the indexing of a segment
+    end = n_steps
+    for k, idx in reversed(ancestry):
+        hist[:, k + 1 : end] = poses_at[k + 1 : end][:, :, line].transpose(2, 0, 1)
+        line = idx[line]
+        end = k + 1
+    hist[:, :end] = poses_at[:end][:, :, line].transpose(2, 0, 1)
+    return hist
 
 
 def _counts(
