@@ -1,4 +1,5 @@
-"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``scenarios``.
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``scenarios``,
+``import-mrclam``.
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
@@ -259,6 +260,58 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_import_mrclam(args: argparse.Namespace) -> int:
+    from ccslam.errors import DatasetError
+    from ccslam.logio import write_log
+    from ccslam.mapio import write_truth
+    from ccslam.mrclam import import_dataset
+
+    robots = None
+    if args.robots is not None:
+        try:
+            robots = [int(r) for r in args.robots.split(",")]
+        except ValueError as exc:
+            raise DatasetError(
+                f"--robots {args.robots!r}: expected robot numbers separated by commas (1,2,3)"
+            ) from exc
+        if any(r < 1 for r in robots):
+            raise DatasetError(f"--robots {args.robots!r}: robot numbers are integers >= 1")
+    data = import_dataset(args.dataset, robots=robots, start=args.start, duration=args.duration)
+    out = Path(args.out)
+    with output_dir(out, force=args.force) as tmp:
+        for robot_log in data.logs:
+            write_log(tmp / f"robot-{robot_log.robot}.jsonl", robot_log)
+        if data.truth is not None:
+            write_truth(tmp / "truth.json", data.truth)
+    print(f"{data.name}: times relative to Unix {data.t0_unix!r} (header extra t0_unix)")
+    for robot_log, rep in zip(data.logs, data.reports, strict=True):
+        print(_summary_line(f"{out}/robot-{robot_log.robot}.jsonl", robot_log))
+        codes = f" ({', '.join(str(c) for c in rep.misread_barcodes)})" if rep.misread else ""
+        order = ", ".join(f"{n} {kind}" for kind, n in rep.out_of_order.items())
+        m, s = robot_log.header.motion, robot_log.header.sensor
+        print(
+            f"  dropped {rep.misread} misread barcodes{codes} and {rep.own_barcode} sightings "
+            f"of its own barcode; rows out of time order, sorted: {order}; noise sigma_v "
+            f"{m.sigma_v:.3f} m/s, sigma_w {m.sigma_w:.3f} rad/s, sigma_range "
+            f"{s.sigma_range:.3f} m, sigma_bearing {s.sigma_bearing:.4f} rad"
+        )
+        if rep.measurement_end is not None and rep.odometry_end is not None and (
+            rep.odometry_end - rep.measurement_end >= 1.0
+        ):
+            print(
+                f"  measurements end at t {rep.measurement_end:.3f} s, "
+                f"{rep.odometry_end - rep.measurement_end:.1f} s before the odometry"
+            )
+    if data.truth is None:
+        print(f"{args.dataset}: no robot ground truth, so no truth.json")
+    else:
+        print(
+            f"{out}/truth.json: {len(data.truth.sig)} landmarks, {len(data.truth.robots)} "
+            "robots (world frame: Vicon)"
+        )
+    return 0
+
+
 # -------------------------------------------------------------------- parser
 
 
@@ -313,6 +366,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
     p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
     p.set_defaults(func=_cmd_plot)
+
+    p = sub.add_parser(
+        "import-mrclam",
+        help="convert a UTIAS MRCLAM dataset folder into sensor logs (and truth.json)",
+        description="Write robot-<id>.jsonl per robot (robot id: the MRCLAM robot number; "
+        "landmark sig and sighted robot: the subject number from the dataset's Barcodes.dat) "
+        "and, when the dataset has robot ground truth, truth.json in the Vicon frame. "
+        "Times are seconds after the dataset's first timestamp.",
+    )
+    p.add_argument("dataset", metavar="DATASET_DIR", help="e.g. .../mrclam/Dataset7")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to create")
+    p.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    p.add_argument("--robots", metavar="IDS",
+                   help="robots to import, e.g. 1,2,3 (default: every robot of the dataset)")
+    p.add_argument("--start", type=float, default=0.0, metavar="SECONDS",
+                   help="skip this long after the dataset's first timestamp (default: 0)")
+    p.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="import this long from --start (default: to the end)")
+    p.set_defaults(func=_cmd_import_mrclam)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)

@@ -34,3 +34,7 @@ class FilterError(CcslamError):
 
 class MetricError(CcslamError):
     """A score cannot be computed from the estimate and the truth given."""
+
+
+class DatasetError(CcslamError):
+    """A recorded dataset to import is missing a file or has a malformed row (``FILE:LINE``)."""
