@@ -14,21 +14,12 @@ import argparse
 import itertools
 import time
 
-import numpy as np
-
 from ccslam.scenario import builtin_scenarios, load_scenario
-from ccslam.sim import Simulation, simulate
+from ccslam.sim import simulate
 
 WINDOW = 1.0
 
 
-def mutual(sim: Simulation, a: int, b: int) -> int:
-    la, lb = sim.log(a), sim.log(b)
-    ta, tb = la.rb_t[la.rb_other == b], lb.rb_t[lb.rb_other == a]
-    if ta.size == 0 or tb.size == 0:
-        return 0
-    gap = np.min(np.abs(ta[:, None] - tb[None, :]), axis=1)
-    return int(np.sum(gap <= WINDOW))
 
 
 def main() -> None:
@@ -55,8 +46,8 @@ def main() -> None:
                   f"  robot obs {lg.rb_t.size:5d}  signatures seen {len(seen[lg.robot])}")
         for a, b in itertools.combinations(sorted(seen), 2):
             print(f"  pair {a}-{b}: shared signatures {len(seen[a] & seen[b]):3d}  "
-                  f"mutual sightings {mutual(sim, a, b):4d} ({a} of {b}) "
-                  f"{mutual(sim, b, a):4d} ({b} of {a})")
+                  f"mutual sightings {sim.mutual_sightings(a, b, WINDOW):4d} ({a} of {b}) "
+                  f"{sim.mutual_sightings(b, a, WINDOW):4d} ({b} of {a})")
 
 
 if __name__ == "__main__":

@@ -108,6 +108,16 @@ class Simulation:
                 return lg
         raise KeyError(robot_id)
 
+    def mutual_sightings(self, a: int, b: int, window: float = 1.0) -> int:
+        """How many of robot ``a``'s sightings of ``b`` have a sighting of ``a`` by ``b``
+        within ``window`` seconds: the rendezvous pairs the scenario offers."""
+        la, lb = self.log(a), self.log(b)
+        ta, tb = la.rb_t[la.rb_other == b], lb.rb_t[lb.rb_other == a]
+        if ta.size == 0 or tb.size == 0:
+            return 0
+        gap = np.min(np.abs(ta[:, None] - tb[None, :]), axis=1)
+        return int(np.count_nonzero(gap <= window))
+
 
 @dataclass(frozen=True, slots=True)
 class _Drive:

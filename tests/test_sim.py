@@ -62,13 +62,7 @@ def _arrays(lg: RobotLog) -> list[np.ndarray]:
 
 
 def _mutual(sim: Simulation, a: int, b: int) -> int:
-    """How many of a's sightings of b have a sighting of a by b within WINDOW."""
-    la, lb = sim.log(a), sim.log(b)
-    ta, tb = la.rb_t[la.rb_other == b], lb.rb_t[lb.rb_other == a]
-    if ta.size == 0 or tb.size == 0:
-        return 0
-    gap = np.min(np.abs(ta[:, None] - tb[None, :]), axis=1)
-    return int(np.sum(gap <= WINDOW))
+    return sim.mutual_sightings(a, b, WINDOW)
 
 
 def _seen(sim: Simulation) -> dict[int, set[int]]:
