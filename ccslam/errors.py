@@ -38,3 +38,7 @@ class MetricError(CcslamError):
 
 class DatasetError(CcslamError):
     """A recorded dataset to import is missing a file or has a malformed row (``FILE:LINE``)."""
+
+
+class FactorError(CcslamError):
+    """Logs or times from which the factor-graph problem cannot be built."""
