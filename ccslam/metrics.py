@@ -8,12 +8,15 @@ is for estimates whose frame is not known exactly (a merged map's followers).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import MetricError
-from ccslam.geometry import between, rotation, transform_to, wrap_angle
+from ccslam.geometry import between, rotation, transform_from, transform_to, wrap_angle
 from ccslam.records import GlobalMap, LocalMap, RobotTruth, Truth
 
 _TIME_TOL = 1e-9
@@ -230,6 +233,42 @@ def rigid_fit(source: ArrayLike, target: ArrayLike, weights: ArrayLike | None = 
     return np.array([d[0], d[1], float(wrap_angle(theta))])
 
 
+def _placement_errors(global_map: GlobalMap, truth: Truth) -> dict[int, tuple[float, float]]:
+    """Each aligned robot's ``(translation error m, rotation error rad)`` against the true
+    ``global_from_robot = between(start_master, start_r)``."""
+    start_master = _robot_truth(truth, global_map.master).start
+    errors = {}
+    for rid, p in sorted(global_map.placements.items()):
+        if p.transform is None:
+            continue
+        true = between(start_master, _robot_truth(truth, rid).start)
+        errors[rid] = (
+            float(np.hypot(*(p.transform[:2] - true[:2]))),
+            float(abs(wrap_angle(p.transform[2] - true[2]))),
+        )
+    return errors
+
+
+def _truth_rows(truth_sig: IntArray, sig: IntArray) -> IntArray:
+    """Indices into ``truth_sig`` of each of ``sig``, which must all be there."""
+    where = {int(s): i for i, s in enumerate(truth_sig)}
+    missing = [int(s) for s in sig if int(s) not in where]
+    if missing:
+        raise MetricError(f"truth: no landmarks with signatures {missing[:10]}")
+    return np.array([where[int(s)] for s in sig], dtype=np.int64)
+
+
+def _master_frame_errors(global_map: GlobalMap, truth: Truth) -> FloatArray:
+    """(L, 2) ``mean - true`` of every merged landmark, in the master's frame."""
+    sig, xy = landmarks_in_local_frame(truth, global_map.master)
+    idx = _truth_rows(sig, global_map.sig)
+    return np.asarray(global_map.mean, dtype=np.float64).reshape(-1, 2) - xy[idx].reshape(-1, 2)
+
+
+def _rms(d: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))) if d.shape[0] else float("nan")
+
+
 def global_map_errors(
     global_map: GlobalMap, truth: Truth
 ) -> tuple[dict[int, tuple[float, float]], float]:
@@ -242,22 +281,163 @@ def global_map_errors(
         for every aligned robot (the master's is zero by construction).
     landmark_rmse : RMSE of the merged landmarks against the true ones.
     """
-    start_master = _robot_truth(truth, global_map.master).start
-    errors = {}
-    for rid, p in sorted(global_map.placements.items()):
-        if p.transform is None:
-            continue
-        true = between(start_master, _robot_truth(truth, rid).start)
-        errors[rid] = (
-            float(np.hypot(*(p.transform[:2] - true[:2]))),
-            float(abs(wrap_angle(p.transform[2] - true[2]))),
+    errors = _placement_errors(global_map, truth)
+    return errors, _rms(_master_frame_errors(global_map, truth))
+
+
+# ------------------------------------------------------------------ one score for a map
+
+
+@dataclass(frozen=True, slots=True)
+class PlacementScore:
+    """One aligned robot of a merged map against the truth, in the master's frame.
+
+    Attributes
+    ----------
+    robot : the robot.
+    translation_error : m, of its placement (``global_from_robot``) against the true one.
+    rotation_error : rad, absolute, of its placement.
+    ate : m, RMSE of its global-frame trajectory's positions against its true path in the
+        master's frame, over ``ate_poses`` poses (those inside the truth's time span);
+        ``None`` when none is.
+    """
+
+    robot: int
+    translation_error: float
+    rotation_error: float
+    ate: float | None
+    ate_poses: int
+
+
+@dataclass(frozen=True, slots=True)
+class MapScore:
+    """What :func:`score_global_map` measured. A field that could not be scored is
+    ``None``, and ``left_out`` says why.
+
+    Attributes
+    ----------
+    master : the map's master robot.
+    scored : landmarks in both the map and the truth (the only ones scored below).
+    rmse_master, max_master : m, landmark error in the master's frame (the truth seen from
+        the master's true start pose).
+    shape_rmse, shape_max : m, landmark error after the best rigid fit (the map's shape).
+    shape_fit : (3,) that fit, ``map_from_truth`` (``map ~ R(theta) truth + d``), truth in
+        the master's frame when the truth has robot poses, else in the world frame;
+        ``shape_rotation`` its angle, rad.
+    placements : aligned robot id to its placement's errors and ATE (the master included).
+    unaligned : robots the map has no placement for.
+    missing : signatures of the truth that the map lacks; spurious : the map's signatures
+        that the truth lacks.
+    median_nees : median over the scored landmarks of ``e^T cov^-1 e`` (2 degrees of
+        freedom: 1.39 for a consistent map), ``e`` the master-frame error.
+    left_out : one reason per part not scored (empty when all was).
+    """
+
+    master: int
+    scored: int
+    rmse_master: float | None
+    max_master: float | None
+    shape_rmse: float | None
+    shape_max: float | None
+    shape_fit: FloatArray | None
+    shape_rotation: float | None
+    placements: Mapping[int, PlacementScore]
+    unaligned: tuple[int, ...]
+    missing: tuple[int, ...]
+    spurious: tuple[int, ...]
+    median_nees: float | None
+    left_out: tuple[str, ...] = ()
+
+
+def _common(
+    global_map: GlobalMap, truth: Truth
+) -> tuple[GlobalMap, tuple[int, ...], tuple[int, ...]]:
+    """The map cut to the landmarks the truth knows; the missing and spurious signatures."""
+    sig = np.asarray(global_map.sig, dtype=np.int64)
+    known = np.isin(sig, truth.sig)
+    kept = np.flatnonzero(known)
+    cut = replace(
+        global_map,
+        sig=sig[kept],
+        mean=np.asarray(global_map.mean, dtype=np.float64).reshape(-1, 2)[kept],
+        cov=np.asarray(global_map.cov, dtype=np.float64).reshape(-1, 2, 2)[kept],
+        robots=tuple(global_map.robots[i] for i in kept),
+    )
+    missing = tuple(int(s) for s in np.setdiff1d(truth.sig, sig))
+    return cut, missing, tuple(int(s) for s in sig[~known])
+
+
+def _placement_scores(global_map: GlobalMap, truth: Truth) -> dict[int, PlacementScore]:
+    out = {}
+    for rid, (d, a) in _placement_errors(global_map, truth).items():
+        ref = truth_in_local_frame(truth, rid, frame=global_map.master).trajectory
+        est = np.asarray(global_map.trajectories.get(rid, np.zeros((0, 4)))).reshape(-1, 4)
+        inside = est[(est[:, 0] >= ref[0, 0]) & (est[:, 0] <= ref[-1, 0])] if ref.size else est[:0]
+        err = ate(inside, ref) if inside.shape[0] else None
+        out[rid] = PlacementScore(rid, d, a, err, int(inside.shape[0]))
+    return out
+
+
+def score_global_map(global_map: GlobalMap, truth: Truth) -> MapScore:
+    """Score a merged map against the truth, the same way whoever made the map.
+
+    Landmarks are matched by signature; those on one side only are listed, not scored.
+    With robot poses in the truth everything is scored in the master's frame (no fit),
+    plus the shape after a best rigid fit; a truth with landmarks only (``robots`` empty)
+    is scored for shape only.
+
+    Parameters
+    ----------
+    global_map : the map, in its master's frame.
+    truth : world-frame ground truth.
+
+    Raises
+    ------
+    MetricError
+        When the truth has robot poses but lacks one of the map's placed robots.
+    """
+    cut, missing, spurious = _common(global_map, truth)
+    left_out: list[str] = []
+    rmse = worst = med = None
+    placements: dict[int, PlacementScore] = {}
+    t_sig, t_xy = np.asarray(truth.sig, dtype=np.int64), np.asarray(truth.xy, dtype=np.float64)
+    if truth.robots:
+        d = _master_frame_errors(cut, truth)
+        t_sig, t_xy = landmarks_in_local_frame(truth, global_map.master)
+        placements = _placement_scores(global_map, truth)
+        if d.shape[0]:
+            norms = np.hypot(d[:, 0], d[:, 1])
+            rmse, worst = _rms(d), float(norms.max())
+            med = float(np.median(nees(d, cut.cov)))
+        else:
+            left_out.append("no landmark in both the map and the truth")
+    else:
+        left_out.append(
+            "the truth has no robot poses: master-frame landmark errors, placements, "
+            "ATE and NEES not scored"
         )
-    sig, xy = landmarks_in_local_frame(truth, global_map.master)
-    where = {int(s): i for i, s in enumerate(sig)}
-    missing = [int(s) for s in global_map.sig if int(s) not in where]
-    if missing:
-        raise MetricError(f"truth: no landmarks with signatures {missing[:10]}")
-    idx = np.array([where[int(s)] for s in global_map.sig], dtype=np.int64)
-    d = global_map.mean - xy[idx].reshape(-1, 2)
-    rmse = float(np.sqrt(np.mean(np.sum(d * d, axis=-1)))) if len(idx) else float("nan")
-    return errors, rmse
+    fit = shape_rmse = shape_worst = None
+    true_xy = t_xy[_truth_rows(t_sig, cut.sig)]
+    try:
+        fit = rigid_fit(true_xy, cut.mean)
+    except MetricError as exc:
+        left_out.append(f"shape not scored: {exc}")
+    if fit is not None:
+        r = cut.mean - transform_from(fit, true_xy)
+        shape_rmse, shape_worst = _rms(r), float(np.hypot(r[:, 0], r[:, 1]).max())
+    return MapScore(
+        master=global_map.master,
+        scored=int(cut.sig.size),
+        rmse_master=rmse,
+        max_master=worst,
+        shape_rmse=shape_rmse,
+        shape_max=shape_worst,
+        shape_fit=fit,
+        shape_rotation=None if fit is None else float(fit[2]),
+        placements=placements,
+        unaligned=tuple(r for r, p in sorted(global_map.placements.items()) if p.transform is None),
+        missing=missing,
+        spurious=spurious,
+        median_nees=med,
+        left_out=tuple(left_out),
+    )

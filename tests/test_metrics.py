@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,8 +11,8 @@ from hypothesis import strategies as st
 
 from ccslam import metrics
 from ccslam.errors import MetricError
-from ccslam.geometry import compose, transform_from
-from ccslam.records import LocalMap, RobotSightings, RobotTruth, Truth
+from ccslam.geometry import between, compose, transform_from, transform_to
+from ccslam.records import GlobalMap, LocalMap, Placement, RobotSightings, RobotTruth, Truth
 
 
 def world_truth() -> tuple[Truth, np.ndarray, np.ndarray]:
@@ -118,3 +120,121 @@ def test_rigid_fit_recovers_a_transform(dx: float, dy: float, theta: float, seed
 def test_rigid_fit_refuses_coincident_points() -> None:
     with pytest.raises(MetricError, match="coincide"):
         metrics.rigid_fit(np.ones((3, 2)), np.zeros((3, 2)))
+
+
+# ------------------------------------------------------------------ score_global_map
+
+
+def two_robot_truth() -> Truth:
+    """Robots 1 (the master) and 2, six landmarks, all in a world frame."""
+    t = np.linspace(0.0, 10.0, 41)
+    path = np.column_stack([t, 0.5 * t, np.sin(0.2 * t), 0.1 * t])
+    starts = {1: np.array([5.0, 2.0, 0.4]), 2: np.array([-3.0, 7.0, -2.0])}
+    robots = {
+        r: RobotTruth(start=s, trajectory=np.column_stack([t, compose(s, path[:, 1:])]))
+        for r, s in starts.items()
+    }
+    rng = np.random.default_rng(4)
+    return Truth(
+        sig=np.array([3, 5, 8, 13, 21, 34]), xy=rng.uniform(-20, 20, (6, 2)), robots=robots
+    )
+
+
+def perfect_map(truth: Truth, keep: slice = slice(None)) -> GlobalMap:
+    """The truth as a merged map in robot 1's frame: exact landmarks, placements, paths."""
+    sig, xy = metrics.landmarks_in_local_frame(truth, 1)
+    sig, xy = sig[keep], xy[keep]
+    order = np.argsort(sig)
+    start = truth.robots[1].start
+    placements = {
+        r: Placement(r, "master" if r == 1 else "ransac", between(start, rt.start), None, None)
+        for r, rt in truth.robots.items()
+    }
+    return GlobalMap(
+        master=1,
+        sig=sig[order],
+        mean=xy[order],
+        cov=np.tile(0.01 * np.eye(2), (sig.size, 1, 1)),
+        robots=tuple((1,) for _ in order),
+        placements=placements,
+        trajectories={
+            r: metrics.truth_in_local_frame(truth, r, frame=1).trajectory for r in truth.robots
+        },
+    )
+
+
+def test_a_perfect_map_scores_zero_everywhere() -> None:
+    truth = two_robot_truth()
+    score = metrics.score_global_map(perfect_map(truth), truth)
+    assert score.scored == 6
+    assert score.left_out == ()
+    assert (score.missing, score.spurious, score.unaligned) == ((), (), ())
+    for value in (score.rmse_master, score.max_master, score.shape_rmse, score.shape_max):
+        assert value == pytest.approx(0.0, abs=1e-9)
+    assert score.shape_fit is not None
+    assert np.allclose(score.shape_fit, 0.0, atol=1e-9)
+    assert score.median_nees == pytest.approx(0.0, abs=1e-12)
+    assert sorted(score.placements) == [1, 2]
+    for p in score.placements.values():
+        assert p.translation_error == pytest.approx(0.0, abs=1e-9)
+        assert p.rotation_error == pytest.approx(0.0, abs=1e-9)
+        assert p.ate == pytest.approx(0.0, abs=1e-9)
+        assert p.ate_poses == 41
+
+
+def test_a_moved_map_reports_the_motion_and_keeps_its_shape() -> None:
+    truth = two_robot_truth()
+    exact = perfect_map(truth, slice(0, 5))  # sig 34 missing
+    moved_by = np.array([1.5, -0.5, 0.3])
+    mean = np.vstack([transform_from(moved_by, exact.mean), [[100.0, 100.0]]])
+    g = replace(
+        exact,
+        sig=np.append(exact.sig, 99),  # not in the truth: listed, not scored
+        mean=mean,
+        cov=np.tile(0.04 * np.eye(2), (6, 1, 1)),
+        robots=(*exact.robots, (2,)),
+        placements={**exact.placements, 2: Placement(2, "unaligned", None, None, None)},
+    )
+    score = metrics.score_global_map(g, truth)
+    assert (score.scored, score.missing, score.spurious, score.unaligned) == (5, (34,), (99,), (2,))
+    assert score.shape_fit is not None
+    assert np.allclose(score.shape_fit, moved_by, atol=1e-9)
+    assert score.shape_rotation == pytest.approx(0.3, abs=1e-12)
+    assert score.shape_rmse == pytest.approx(0.0, abs=1e-9)
+    d = mean[:5] - exact.mean
+    norms = np.hypot(d[:, 0], d[:, 1])
+    assert score.rmse_master == pytest.approx(np.sqrt(np.mean(norms**2)))
+    assert score.max_master == pytest.approx(norms.max())
+    assert score.median_nees == pytest.approx(np.median(norms**2 / 0.04))
+    assert sorted(score.placements) == [1]
+
+
+def test_a_truth_without_robots_scores_the_shape_only() -> None:
+    truth = two_robot_truth()
+    landmarks_only = Truth(sig=truth.sig, xy=truth.xy, robots={})
+    world_from_map = np.array([-4.0, 2.0, -1.2])
+    g = perfect_map(truth)
+    g = replace(g, mean=transform_to(world_from_map, truth.xy[np.argsort(truth.sig)]))
+    score = metrics.score_global_map(g, landmarks_only)
+    assert score.rmse_master is None
+    assert score.max_master is None
+    assert score.median_nees is None
+    assert score.placements == {}
+    assert len(score.left_out) == 1
+    assert "no robot poses" in score.left_out[0]
+    assert score.shape_rmse == pytest.approx(0.0, abs=1e-9)
+    assert score.shape_fit is not None
+    assert np.allclose(
+        metrics.rigid_fit(truth.xy, transform_to(world_from_map, truth.xy)), score.shape_fit
+    )
+    assert score.shape_rotation == pytest.approx(1.2)
+
+
+def test_global_map_errors_is_unchanged_by_the_new_score() -> None:
+    truth = two_robot_truth()
+    g = perfect_map(truth)
+    errors, rmse = metrics.global_map_errors(g, truth)
+    assert rmse == pytest.approx(0.0, abs=1e-9)
+    assert sorted(errors) == [1, 2]
+    with pytest.raises(MetricError, match=r"signatures \[99\]"):
+        metrics.global_map_errors(replace(g, sig=np.append(g.sig[:-1], 99)), truth)
