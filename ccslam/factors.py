@@ -151,6 +151,28 @@ class FactorProblem:
         """(L,) int64 every observed signature, ascending."""
         return np.unique(self.landmarks.sig)
 
+    def linked_robots(self) -> tuple[int, ...]:
+        """The robots tied to the master by shared landmarks and sightings, master included.
+
+        Any other robot (with its landmarks) has a free rigid motion against the master's
+        frame: the problem has no unique optimum until it is left out.
+        """
+        lm, sg = self.landmarks, self.sightings
+        seen_by: dict[int, set[int]] = {}
+        for r, s in zip(lm.robot.tolist(), lm.sig.tolist(), strict=True):
+            seen_by.setdefault(s, set()).add(r)
+        edges = [tuple(sorted(rs)) for rs in seen_by.values() if len(rs) > 1]
+        edges += list(zip(sg.observer.tolist(), sg.other.tolist(), strict=True))
+        linked = {self.master}
+        grew = True
+        while grew:
+            grew = False
+            for group in edges:
+                if linked.intersection(group) and not linked.issuperset(group):
+                    linked.update(group)
+                    grew = True
+        return tuple(sorted(linked))
+
 
 def keyframe_times(
     log: RobotLog, sighted_at: ArrayLike = (), max_gap: float = KEYFRAME_GAP

@@ -100,6 +100,17 @@ def test_noise_free_observations_hold_exactly_at_the_true_poses() -> None:
     assert np.abs(wrap_angle(brg - sg.bearing)).max() < 1e-7
 
 
+def test_a_robot_with_no_shared_landmark_or_sighting_is_not_linked() -> None:
+    sim = _noise_free()  # the first 40 s: robot 4 has not met anyone yet
+    problem = build_problem(sim.logs)
+    assert problem.linked_robots() == (1, 2, 3)
+    shared = set(problem.landmarks.sig[problem.landmarks.robot == 4].tolist())
+    others = set(problem.landmarks.sig[problem.landmarks.robot != 4].tolist())
+    assert not shared & others
+    assert not np.any((problem.sightings.observer == 4) | (problem.sightings.other == 4))
+    assert build_problem(sim.logs[:3]).linked_robots() == (1, 2, 3)
+
+
 def test_keyframes_hold_every_observation_time_and_the_sightings_by_others() -> None:
     sim = _noise_free()
     problem = build_problem(sim.logs)
