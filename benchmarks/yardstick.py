@@ -3,7 +3,7 @@
 Run (one command per dataset):
 
     .venv/bin/python benchmarks/yardstick.py LOGDIR [--truth T] [--ccslam-run RUN ...] \\
-        [--robust] --json OUT
+        [--score-run RUN ...] [--robust] --json OUT
 
 The problem is :func:`ccslam.factors.build_problem` of the logs in ``LOGDIR``: every
 robot's keyframe poses (``gtsam.Pose2``), every landmark by signature (``gtsam.Point2``),
@@ -16,7 +16,8 @@ Robots that no shared landmark or sighting ties to the master are left out (and 
 (for real data). Levenberg-Marquardt runs from each start: the truth, when it has robot
 poses (so it finds the optimum nearest the truth), and the output of each ``--ccslam-run``
 (its ``global_map.json``: landmarks and global-frame trajectories; a run with an
-unaligned robot cannot start one). The start with the lower final cost is kept (the
+unaligned robot cannot start one; a ``--score-run`` is scored, not started from), each
+for at most 500 iterations. The start with the lower final cost is kept (the
 earlier one when they agree to a relative 1e-9: the truth, then the runs in order); the
 landmarks' marginal covariances come from ``gtsam.Marginals``.
 
@@ -58,6 +59,7 @@ from ccslam.records import GlobalMap, Placement, Truth
 
 HUBER_K = 1.345
 FIX_SIGMA = 1e-6
+MAX_ITERATIONS = 500
 TIE = 1e-9  # relative cost difference below which two starts reached the same optimum
 
 
@@ -196,7 +198,7 @@ def start_from_run(problem: FactorProblem, keys: Keys, gmap: GlobalMap) -> gtsam
 
 def optimise(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> tuple[Any, dict]:
     params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(200)
+    params.setMaxIterations(MAX_ITERATIONS)
     params.setRelativeErrorTol(1e-9)
     params.setAbsoluteErrorTol(1e-9)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -206,6 +208,7 @@ def optimise(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> tuple[
         "initial_cost": float(graph.error(initial)),
         "final_cost": float(graph.error(result)),
         "iterations": int(opt.iterations()),
+        "converged": int(opt.iterations()) < MAX_ITERATIONS,
         "seconds": time.perf_counter() - t0,
         "cpu_seconds": time.process_time() - c0,
     }
@@ -322,7 +325,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--truth", help="truth.json (default: LOGDIR/truth.json)")
     ap.add_argument("--mrclam-landmarks", help="an MRCLAM Landmark_Groundtruth.dat as truth")
     ap.add_argument("--exchange", help="two subjects of that file to swap, e.g. 11,17")
-    ap.add_argument("--ccslam-run", action="append", default=[], help="a run folder (repeat)")
+    ap.add_argument(
+        "--ccslam-run", action="append", default=[], help="a run folder: scored and a start"
+    )
+    ap.add_argument(
+        "--score-run", action="append", default=[], help="a run folder: scored only (repeat)"
+    )
     ap.add_argument("--robust", action="store_true", help="Huber kernel on measurements")
     ap.add_argument("--json", required=True, help="where to write every number")
     return ap.parse_args(argv)
@@ -351,7 +359,8 @@ def solve(problem: FactorProblem, args: argparse.Namespace, truth: Truth | None)
         out["starts"][name] = stats
         print(
             f"start {name}: cost {stats['initial_cost']:.10g} -> {stats['final_cost']:.10g} "
-            f"in {stats['iterations']} iterations, {stats['seconds']:.1f} s",
+            f"in {stats['iterations']} iterations, {stats['seconds']:.1f} s"
+            f"{'' if stats['converged'] else ' (iteration limit: not converged)'}",
             flush=True,
         )
         results[name] = result
@@ -402,7 +411,7 @@ def main(argv: list[str]) -> int:
         score = score_global_map(gmap, truth)
         rows["gtsam"] = {"score": score, "seconds": solved["gtsam_seconds"]}
         print(table_row("GTSAM batch optimum", score, solved["gtsam_seconds"]))
-        for run in args.ccslam_run:
+        for run in [*args.ccslam_run, *args.score_run]:
             s = score_global_map(read_global_map(Path(run) / "global_map.json"), truth)
             seconds, seed = run_info(Path(run))
             rows[f"ccslam {run}"] = {"score": s, "seconds": seconds, "seed": seed}
