@@ -11,18 +11,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import os
-import shutil
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ccslam import __version__, defaults
 from ccslam.errors import CcslamError, PipelineError
+from ccslam.outputs import OutputDir, add_to_marker
 from ccslam.records import RobotLog
 
 if TYPE_CHECKING:
@@ -30,32 +29,6 @@ if TYPE_CHECKING:
     from ccslam.records import GlobalMap, Truth
 
 log = logging.getLogger("ccslam")
-
-
-@contextlib.contextmanager
-def output_dir(out: Path, *, force: bool) -> Iterator[Path]:
-    """Yield a fresh folder beside ``out`` that becomes ``out`` only if the block succeeds.
-
-    An existing ``out`` is refused unless ``force``; with ``force`` it is replaced only
-    after the new content is complete, so a failed run leaves the old one untouched and
-    a new ``out`` never appears half-written.
-    """
-    if out.exists() and not force:
-        raise PipelineError(f"{out}: already exists (use --force to replace it)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
-        yield tmp
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
 
 
 # ------------------------------------------------------------------ commands
@@ -77,10 +50,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from ccslam.scenario import load_scenario
     from ccslam.sim import simulate
 
+    out = Path(args.out)
+    given = Path(args.scenario)
+    outdir = OutputDir(out, "simulate", force=args.force, inputs=[given] if given.exists() else [])
+    outdir.check()
     scenario = load_scenario(args.scenario)
     sim = simulate(scenario)
-    out = Path(args.out)
-    with output_dir(out, force=args.force) as tmp:
+    with outdir as tmp:
         for robot_log in sim.logs:
             write_log(tmp / f"robot-{robot_log.robot}.jsonl", robot_log)
         write_truth(tmp / "truth.json", sim.truth)
@@ -108,6 +84,7 @@ def _summary_line(name: str, robot_log: RobotLog) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    from ccslam.driver import claim_robot
     from ccslam.logio import read_log
 
     bad = 0
@@ -123,15 +100,12 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             print(f"error: {name}: cannot read ({exc.strerror or exc})", file=sys.stderr)
             bad += 1
             continue
-        if robot_log.robot in owners:
-            print(
-                f"error: {name}:1: robot ids must be unique among the logs of one run, "
-                f"robot {robot_log.robot} is also {owners[robot_log.robot]}",
-                file=sys.stderr,
-            )
+        try:
+            claim_robot(owners, robot_log.robot, name)
+        except PipelineError as exc:
+            print(f"error: {exc}", file=sys.stderr)
             bad += 1
             continue
-        owners[robot_log.robot] = name
         print(_summary_line(name, robot_log))
     if bad:
         print(f"{bad} of {len(args.logs)} logs invalid", file=sys.stderr)
@@ -145,8 +119,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ccslam.mapio import write_truth
 
     out = Path(args.out)
-    if out.exists() and not args.force:
-        raise PipelineError(f"{out}: already exists (use --force to replace it)")
+    inputs = [Path(p) for p in (*args.logs, *(args.conf or ())) if "://" not in p]
+    outdir = OutputDir(out, "run", force=args.force, inputs=inputs)
+    outdir.check()
     with contextlib.ExitStack() as stack:
         work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ccslam-run-")))
         logs = list(args.logs)
@@ -180,7 +155,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             conf_paths=tuple(args.conf or ()),
         )
         result = run_pipeline(cfg, work)
-        with output_dir(out, force=args.force) as tmp:
+        with outdir as tmp:
             write_outputs(tmp, cfg, result, scenario=scenario_name)
             if truth is not None:
                 write_truth(tmp / "truth.json", truth)
@@ -257,6 +232,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     truth = read_truth(truth_path) if truth_path.exists() else None
     png = Path(args.out) if args.out else run_dir / "global_map.png"
     plot_global_map(global_map, png, truth=truth)
+    if png.resolve().parent == run_dir.resolve():
+        add_to_marker(run_dir, [png.name])
     print(f"{png}: global map{' with truth' if truth is not None else ''}")
     return 0
 
@@ -277,9 +254,11 @@ def _cmd_import_mrclam(args: argparse.Namespace) -> int:
             ) from exc
         if any(r < 1 for r in robots):
             raise DatasetError(f"--robots {args.robots!r}: robot numbers are integers >= 1")
-    data = import_dataset(args.dataset, robots=robots, start=args.start, duration=args.duration)
     out = Path(args.out)
-    with output_dir(out, force=args.force) as tmp:
+    outdir = OutputDir(out, "import-mrclam", force=args.force, inputs=[Path(args.dataset)])
+    outdir.check()
+    data = import_dataset(args.dataset, robots=robots, start=args.start, duration=args.duration)
+    with outdir as tmp:
         for robot_log in data.logs:
             write_log(tmp / f"robot-{robot_log.robot}.jsonl", robot_log)
         if data.truth is not None:
@@ -326,7 +305,31 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ccslam {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_run(sub)
 
+    p = sub.add_parser("simulate", help="simulate a scenario into sensor logs and truth.json")
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to create")
+    p.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("validate", help="check sensor logs against the ccslam-log format")
+    p.add_argument("logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs")
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("plot", help="draw a run's global map (and its truth) to a PNG")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
+    p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
+    p.set_defaults(func=_cmd_plot)
+
+    _add_import_mrclam(sub)
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+    return parser
+
+
+def _add_run(sub: Any) -> None:
     p = sub.add_parser(
         "run",
         help="build the global map from sensor logs (job 1: local maps, job 2: global map)",
@@ -389,22 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("simulate", help="simulate a scenario into sensor logs and truth.json")
-    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder to create")
-    p.add_argument("--force", action="store_true", help="replace DIR if it exists")
-    p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("validate", help="check sensor logs against the ccslam-log format")
-    p.add_argument("logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs")
-    p.set_defaults(func=_cmd_validate)
-
-    p = sub.add_parser("plot", help="draw a run's global map (and its truth) to a PNG")
-    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
-    p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
-    p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
-    p.set_defaults(func=_cmd_plot)
-
+def _add_import_mrclam(sub: Any) -> None:
     p = sub.add_parser(
         "import-mrclam",
         help="convert a UTIAS MRCLAM dataset folder into sensor logs (and truth.json)",
@@ -435,10 +424,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="import this long from --start (default: to the end)",
     )
     p.set_defaults(func=_cmd_import_mrclam)
-
-    p = sub.add_parser("scenarios", help="list the built-in scenarios")
-    p.set_defaults(func=_cmd_scenarios)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
