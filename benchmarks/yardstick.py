@@ -86,14 +86,18 @@ def make_keys(problem: FactorProblem) -> Keys:
     return Keys(offset, n, problem.landmark_sigs())
 
 
-def _measurement_noise(sigma_bearing: float, sigma_range: float, robust: bool) -> Any:
+def _measurement_noise(
+    sigma_bearing: float, sigma_range: float, robust: bool, huber_k: float = HUBER_K
+) -> Any:
     base = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma_bearing, sigma_range]))
     if not robust:
         return base
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER_K), base)
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(huber_k), base)
 
 
-def build_graph(problem: FactorProblem, keys: Keys, robust: bool) -> gtsam.NonlinearFactorGraph:
+def build_graph(
+    problem: FactorProblem, keys: Keys, robust: bool, huber_k: float = HUBER_K
+) -> gtsam.NonlinearFactorGraph:
     """Every factor of the problem (module docstring)."""
     graph = gtsam.NonlinearFactorGraph()
     fix = gtsam.noiseModel.Isotropic.Sigma(3, FIX_SIGMA)
@@ -112,7 +116,7 @@ def build_graph(problem: FactorProblem, keys: Keys, robust: bool) -> gtsam.Nonli
 
     def noise_for(sb: float, sr: float) -> Any:
         if (sb, sr) not in noises:
-            noises[sb, sr] = _measurement_noise(sb, sr, robust)
+            noises[sb, sr] = _measurement_noise(sb, sr, robust, huber_k)
         return noises[sb, sr]
 
     lm = problem.landmarks

@@ -46,3 +46,7 @@ class FactorError(CcslamError):
 
 class OutputError(CcslamError):
     """An output file or folder cannot be written, or would replace what ccslam did not write."""
+
+
+class RefineError(CcslamError):
+    """A least-squares refinement cannot be set up or solved as asked."""
