@@ -174,6 +174,12 @@ class Reader(Generic[E]):
             raise self.breach(name, rule, value)
         return value
 
+    def boolean(self, value: Any, name: str) -> bool:
+        """``value`` as a JSON ``true`` or ``false`` (never a number)."""
+        if not isinstance(value, bool):
+            raise self.breach(name, "is not true or false", value)
+        return value
+
     def string(self, value: Any, name: str, nonempty: bool = False) -> str:
         """``value`` as a string, non-empty if asked."""
         if not isinstance(value, str) or (nonempty and not value):

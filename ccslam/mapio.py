@@ -29,6 +29,7 @@ from ccslam.records import (
     LocalMap,
     PairAlignment,
     Placement,
+    RefineSummary,
     RobotSightings,
     RobotTruth,
     SensorNoise,
@@ -71,8 +72,27 @@ def _landmarks(
 
 
 def candidate_to_dict(candidate: Candidate) -> dict[str, Any]:
-    """A job-1 candidate on the wire: ``{"task": T, "local_map": {...}}``."""
-    return {"task": int(candidate.task), "local_map": local_map_to_dict(candidate.local_map)}
+    """A job-1 candidate on the wire: ``{"task": T, "log": NAME, "local_map": {...}}``."""
+    return {
+        "task": int(candidate.task),
+        "log": candidate.log,
+        "local_map": local_map_to_dict(candidate.local_map),
+    }
+
+
+def refine_summary_to_dict(summary: RefineSummary) -> dict[str, Any]:
+    """What a least-squares refinement did, as a map's ``refine`` field."""
+    return {
+        "robots": list(summary.robots),
+        "iterations": int(summary.iterations),
+        "converged": bool(summary.converged),
+        "applied": bool(summary.applied),
+        "cost_before": float(summary.cost_before),
+        "cost_after": float(summary.cost_after),
+        "variance_factor": float(summary.variance_factor),
+        "downweighted": int(summary.downweighted),
+        "reason": summary.reason,
+    }
 
 
 def truth_to_dict(truth: Truth) -> dict[str, Any]:
@@ -119,6 +139,8 @@ def local_map_to_dict(local_map: LocalMap) -> dict[str, Any]:
             "sigma_range": lm.sensor.sigma_range,
             "sigma_bearing": lm.sensor.sigma_bearing,
         }
+    if lm.refine is not None:
+        doc["refine"] = refine_summary_to_dict(lm.refine)
     return doc
 
 
@@ -277,6 +299,25 @@ def local_map_from_dict(d: Any, source: str = "<local map>") -> LocalMap:
         log_weight=r.number(*r.at(doc, "log_weight")),
         counts={str(k): r.integer(v, f"counts.{k}") for k, v in counts.items()},
         sensor=sensor,
+        refine=_refine_summary(r, doc["refine"], "refine") if "refine" in doc else None,
+    )
+
+
+def _refine_summary(r: Reader[MapFormatError], d: Any, w: str) -> RefineSummary:
+    doc = r.obj(d, w)
+    return RefineSummary(
+        robots=tuple(
+            r.integer(x, f"{w}.robots[{k}]", lo=1)
+            for k, x in enumerate(r.items(*r.at(doc, "robots", w)))
+        ),
+        iterations=r.integer(*r.at(doc, "iterations", w), lo=0),
+        converged=r.boolean(*r.at(doc, "converged", w)),
+        applied=r.boolean(*r.at(doc, "applied", w)),
+        cost_before=r.number(*r.at(doc, "cost_before", w)),
+        cost_after=r.number(*r.at(doc, "cost_after", w)),
+        variance_factor=r.number(*r.at(doc, "variance_factor", w)),
+        downweighted=r.integer(*r.at(doc, "downweighted", w), lo=0),
+        reason=r.string(*r.at(doc, "reason", w)),
     )
 
 
@@ -284,9 +325,10 @@ def candidate_from_dict(d: Any, source: str = "<candidate>") -> Candidate:
     """Parse and check a job-1 candidate (:func:`candidate_to_dict`)."""
     r = _reader(source)
     doc = r.obj(d, "candidate")
-    task = r.integer(r.key(doc, "task", "task"), "task", lo=0)
     return Candidate(
-        task=task, local_map=local_map_from_dict(r.key(doc, "local_map", "local_map"), source)
+        task=r.integer(*r.at(doc, "task"), lo=0),
+        local_map=local_map_from_dict(r.key(doc, "local_map", "local_map"), source),
+        log=r.string(*r.at(doc, "log")),
     )
 
 

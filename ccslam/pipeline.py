@@ -133,7 +133,7 @@ def run_task(entry: ManifestEntry, robot_log: RobotLog, *, seed: int) -> Candida
     local_map = run_island(
         robot_log, entry.particles_per_task, task_rng(seed, JOB_LOCAL_MAPS, entry.robot, entry.task)
     )
-    return Candidate(task=entry.task, local_map=local_map)
+    return Candidate(task=entry.task, local_map=local_map, log=entry.log)
 
 
 def better_candidate(a: Candidate, b: Candidate) -> Candidate:

@@ -103,6 +103,33 @@ class RobotSightings:
 
 
 @dataclass(frozen=True, slots=True)
+class RefineSummary:
+    """What a least-squares refinement of a map did (:mod:`ccslam.refine`).
+
+    Attributes
+    ----------
+    robots : the robots solved for, the anchor (whose first pose is the frame) first.
+    iterations : Levenberg-Marquardt iterations; converged : whether it stopped by the
+        tolerance; applied : whether the map holds its result (a refinement that did not
+        converge, or failed, leaves the map it was given, and ``reason`` says why).
+    cost_before, cost_after : the robust cost at the start and at the end.
+    variance_factor : the a-posteriori ``s0^2``; covariances were scaled by ``max(1, s0^2)``.
+    downweighted : measurement factors the robust kernel down-weighted at the end.
+    reason : what happened, in words.
+    """
+
+    robots: tuple[int, ...]
+    iterations: int
+    converged: bool
+    applied: bool
+    cost_before: float
+    cost_after: float
+    variance_factor: float
+    downweighted: int
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
 class LocalMap:
     """One robot's map in its own local frame: the result of job 1 for that robot.
 
@@ -118,6 +145,8 @@ class LocalMap:
         that produced this map (see :func:`ccslam.fastslam2.run_island`).
     counts : filter statistics (``steps``, ``observations``, ``resamplings``, ...).
     sensor : the log header's sensor noise, which the rendezvous alignment needs.
+    refine : what the least-squares smoothing of the chosen map did, or ``None`` when the
+        map is the chosen particle's own (not smoothed).
     """
 
     robot: int
@@ -129,6 +158,7 @@ class LocalMap:
     log_weight: float
     counts: Mapping[str, int] = field(default_factory=dict)
     sensor: SensorNoise | None = None
+    refine: RefineSummary | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,10 +169,13 @@ class Candidate:
     ----------
     task : the map task (island) index within its robot.
     local_map : the island's chosen local map; its ``log_weight`` is what is compared.
+    log : the robot's log as named in the task's working folder (the manifest's ``log``),
+        which the reducer reads to smooth the winner.
     """
 
     task: int
     local_map: LocalMap
+    log: str = ""
 
     @property
     def robot(self) -> int:

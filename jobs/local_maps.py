@@ -1,5 +1,6 @@
 """Job 1: local maps. One map task per manifest line runs a FastSLAM 2.0 island; a
-combiner and one reducer per robot keep the local map with the highest weight.
+combiner and one reducer per robot keep the local map with the highest weight, and the
+reducer smooths it by least squares over its robot's log (:mod:`ccslam.smoothing`).
 
 Run through ``ccslam run`` (which writes the manifest and ships the logs); by hand::
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Iterator
+from dataclasses import replace
 from typing import Any
 
 from mrjob.job import MRJob
@@ -20,6 +22,7 @@ from ccslam.logio import read_log
 from ccslam.mapio import candidate_from_dict, candidate_to_dict
 from ccslam.pipeline import STATUS_DONE, best_candidate, parse_manifest_line, run_task
 from ccslam.records import RobotLog
+from ccslam.smoothing import smooth_local_map
 
 Wire = dict[str, Any]
 
@@ -70,9 +73,13 @@ class LocalMapsJob(MRJob):
 
     def reducer(self, robot: int, candidates: Iterable[Wire]) -> Iterator[tuple[int, Wire]]:
         best = best_candidate(candidate_from_dict(c, f"robot {robot}") for c in candidates)
+        smoothed, seconds = smooth_local_map(best.local_map, read_log(best.log))
+        self.increment_counter("ccslam", "smoothing ms", round(1000 * seconds))
+        if smoothed.refine is not None and not smoothed.refine.applied:
+            self.increment_counter("ccslam", "local maps not smoothed", 1)
         self.increment_counter("ccslam", "local maps", 1)
-        self.increment_counter("ccslam", "landmarks", len(best.local_map.sig))
-        yield robot, candidate_to_dict(best)
+        self.increment_counter("ccslam", "landmarks", len(smoothed.sig))
+        yield robot, candidate_to_dict(replace(best, local_map=smoothed))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,106 @@
+"""A robot's chosen local map smoothed: the most likely path and map given all of its data.
+
+Job 1's reducer keeps the island whose particles explain the log best, but the chosen
+particle's path is one draw of the motion noise: its early part, before the first
+landmarks, carries a random heading error that turns every landmark mapped after it, and
+its landmark covariances are conditioned on that one path (far too small: they leave the
+path's own uncertainty out). So the reducer solves the robot's factor problem alone
+(:func:`ccslam.refine.refine`: its keyframe poses and its landmarks, the first pose fixed
+at the origin of its own frame), started from the chosen particle's path and map. The
+smoothed map is the robot's frame as the whole log has it, with marginal covariances that
+include the path's uncertainty.
+
+A smoothing that cannot run (no unknowns), fails (a singular system) or does not converge
+leaves the chosen particle's map as it was, and says why in ``LocalMap.refine``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ccslam.arrays import FloatArray
+from ccslam.errors import FactorError, RefineError
+from ccslam.factors import build_problem
+from ccslam.metrics import interpolate_poses
+from ccslam.records import LocalMap, RefineSummary, RobotLog, RobotSightings
+from ccslam.refine import RefineResult, refine
+
+
+def poses_at(trajectory: FloatArray, t: FloatArray) -> FloatArray:
+    """A ``(T, 4)`` trajectory's poses ``(K, 3)`` at times ``t``, clipped into its span."""
+    traj = np.asarray(trajectory, dtype=np.float64).reshape(-1, 4)
+    return interpolate_poses(traj, np.clip(t, traj[0, 0], traj[-1, 0]))
+
+
+def summary_of(res: RefineResult, applied: bool, reason: str) -> RefineSummary:
+    """The record a map keeps of a refinement (no wall time: the bytes stay the same)."""
+    return RefineSummary(
+        robots=(res.anchor, *sorted(r for r in res.poses if r != res.anchor)),
+        iterations=res.iterations,
+        converged=res.converged,
+        applied=applied,
+        cost_before=res.cost_before,
+        cost_after=res.cost_after,
+        variance_factor=res.variance_factor,
+        downweighted=res.downweighted,
+        reason=reason,
+    )
+
+
+def _skipped(local_map: LocalMap, reason: str) -> LocalMap:
+    summary = RefineSummary((local_map.robot,), 0, False, False, 0.0, 0.0, 1.0, 0, reason)
+    return dataclasses.replace(local_map, refine=summary)
+
+
+def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap, float]:
+    """The chosen local map smoothed by least squares over its robot's log alone.
+
+    Parameters
+    ----------
+    local_map : job 1's chosen map of the robot (its landmarks, its path).
+    robot_log : that robot's log.
+
+    Returns
+    -------
+    The smoothed map -- landmarks (same signatures) with marginal covariances, the path at
+    the keyframes (every observation and sighting time, at most 1 s apart), the sightings'
+    poses on that path, ``refine`` saying what was done -- or the given map with
+    ``refine.applied`` false and the reason; and the solver's wall time in seconds.
+    """
+    rid = local_map.robot
+    try:
+        problem = build_problem([robot_log])
+    except FactorError as exc:
+        return _skipped(local_map, f"not smoothed: {exc}"), 0.0
+    chain = problem.chains[rid]
+    if chain.t.size < 2:
+        return _skipped(local_map, "not smoothed: the log has a single keyframe"), 0.0
+    start = {rid: poses_at(local_map.trajectory, chain.t)}
+    lms = {int(s): xy for s, xy in zip(local_map.sig.tolist(), local_map.mean, strict=True)}
+    try:
+        res = refine(problem, [rid], start, lms, anchor=rid)
+    except RefineError as exc:
+        return _skipped(local_map, f"not smoothed: {exc}"), 0.0
+    if not res.converged:
+        reason = f"not smoothed: no convergence in {res.iterations} iterations"
+        return dataclasses.replace(local_map, refine=summary_of(res, False, reason)), res.seconds
+    return _smoothed(local_map, res), res.seconds
+
+
+def _smoothed(local_map: LocalMap, res: RefineResult) -> LocalMap:
+    rid = local_map.robot
+    t, poses = res.times[rid], res.poses[rid]
+    if not np.array_equal(res.sig, local_map.sig):
+        raise RefineError(f"smoothing robot {rid}: its landmarks changed ({res.sig} vs map)")
+    s = local_map.sightings
+    at = np.searchsorted(t, s.t)  # every sighting time is a keyframe time
+    return dataclasses.replace(
+        local_map,
+        mean=res.landmarks,
+        cov=res.landmark_cov,
+        trajectory=np.column_stack([t, poses]),
+        sightings=RobotSightings(s.t, s.other, s.range, s.bearing, poses[at].reshape(-1, 3)),
+        refine=summary_of(res, True, "smoothed: its robot's least squares, first pose fixed"),
+    )

@@ -1,0 +1,110 @@
+"""Job 1's smoothing of the chosen local map: the robot's most likely frame, honest
+covariances, and the chosen particle's map left alone when smoothing cannot run."""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+
+import numpy as np
+import pytest
+
+from ccslam.factors import preintegrate
+from ccslam.fastslam2 import run_island
+from ccslam.geometry import wrap_angle
+from ccslam.metrics import landmarks_in_local_frame, nees, rigid_fit
+from ccslam.records import LocalMap, RobotLog
+from ccslam.scenario import load_scenario, with_overrides
+from ccslam.sim import Simulation, simulate
+from ccslam.smoothing import smooth_local_map
+
+SEEDS = tuple(range(10))
+
+
+@cache
+def _sim(seed: int) -> Simulation:
+    return simulate(with_overrides(load_scenario("small-4robots"), seed=seed))
+
+
+def _blind(log: RobotLog, until: float) -> RobotLog:
+    """The log without its landmark and robot sightings before ``until``."""
+    keep = log.lm_t >= until
+    none = log.rb_t < 0.0
+    return dataclasses.replace(
+        log,
+        lm_t=log.lm_t[keep],
+        lm_sig=log.lm_sig[keep],
+        lm_range=log.lm_range[keep],
+        lm_bearing=log.lm_bearing[keep],
+        rb_t=log.rb_t[none],
+        rb_other=log.rb_other[none],
+        rb_range=log.rb_range[none],
+        rb_bearing=log.rb_bearing[none],
+    )
+
+
+def _rotation_error(sim: Simulation, m: LocalMap) -> float:
+    """The map's rotation against the truth seen from the robot's true start pose."""
+    sig, xy = landmarks_in_local_frame(sim.truth, m.robot)
+    true = xy[np.searchsorted(sig, m.sig)]
+    return float(wrap_angle(rigid_fit(true, m.mean)[2]))
+
+
+def test_a_robot_blind_at_first_keeps_the_frame_its_odometry_justifies() -> None:
+    """Twelve seconds without a sighting: the map's heading error is the odometry's alone.
+
+    Smoothed, the path over the blind start is the most likely one, dead reckoning, whose
+    heading error over the seeds has the variance the odometry noise gives it (chi-square
+    with one degree of freedom: mean 1). The chosen particle's own path adds a draw of the
+    same noise on top (mean 2).
+    """
+    blind = 12.0
+    smoothed, particle = [], []
+    for seed in SEEDS:
+        sim = _sim(seed)
+        log = _blind(sim.logs[0], blind)
+        _, cov = preintegrate(log, np.array([log.odom_t[0], blind]))
+        var = float(cov[0, 2, 2])
+        chosen = run_island(log, 1, np.random.default_rng(seed))
+        smooth, _ = smooth_local_map(chosen, log)
+        assert smooth.refine is not None
+        assert smooth.refine.applied
+        smoothed.append(_rotation_error(sim, smooth) ** 2 / var)
+        particle.append(_rotation_error(sim, chosen) ** 2 / var)
+    assert float(np.mean(smoothed)) < 2.2, smoothed
+    assert float(np.mean(smoothed)) < float(np.mean(particle)), (smoothed, particle)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:4])
+def test_smoothed_landmark_covariances_are_honest(seed: int) -> None:
+    """The median NEES of every robot's landmarks in its own frame lies in [1, 4] (a
+    consistent estimate: 1.39); the chosen particle's own covariances are far too small."""
+    sim = _sim(seed)
+    smooth_nees, particle_nees = [], []
+    for log in sim.logs:
+        chosen = run_island(log, 1, np.random.default_rng([seed, log.robot]))
+        smooth, _ = smooth_local_map(chosen, log)
+        sig, xy = landmarks_in_local_frame(sim.truth, log.robot)
+        true = xy[np.searchsorted(sig, smooth.sig)]
+        smooth_nees.append(nees(smooth.mean - true, smooth.cov))
+        particle_nees.append(nees(chosen.mean - true, chosen.cov))
+    median = float(np.median(np.concatenate(smooth_nees)))
+    assert 1.0 <= median <= 4.0
+    assert float(np.median(np.concatenate(particle_nees))) > 4.0
+
+
+def test_a_log_that_cannot_be_smoothed_keeps_the_chosen_map() -> None:
+    log = _sim(0).logs[0]
+    one = dataclasses.replace(
+        _blind(log, np.inf),
+        odom_t=log.odom_t[:1],
+        odom_v=log.odom_v[:1],
+        odom_w=log.odom_w[:1],
+    )
+    chosen = run_island(one, 1, np.random.default_rng(0))
+    kept, seconds = smooth_local_map(chosen, one)
+    assert kept.refine is not None
+    assert not kept.refine.applied
+    assert "single keyframe" in kept.refine.reason
+    assert seconds == 0.0
+    assert np.array_equal(kept.trajectory, chosen.trajectory)
