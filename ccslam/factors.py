@@ -39,9 +39,11 @@ Conventions, which a solver must follow:
   record cannot move at all, and a factor inside one record has two noise draws for three
   directions. :func:`preintegrate` returns it exactly (the filter factors it as it is);
   the problem's factors carry it plus a floor, ``diag(COV_FLOOR_STD**2)`` (standard
-  deviations 1e-5 m, 1e-5 m and 1e-5 rad, added to every odometry factor): it caps a
-  factor's information at 1e10 per direction and adds 1e-10 of variance per factor and
-  direction (1 mm over 10 000 factors).
+  deviations 1e-4 m, 1e-4 m and 1e-4 rad, added to every odometry factor): it caps a
+  factor's information at 1e8 per direction and adds 1e-8 of variance per factor and
+  direction (1 cm over 10 000 factors). A stiffer floor (1e-5) keeps the same optimum but
+  makes it slower to reach: Dataset7's robot 1 took 144 Levenberg-Marquardt iterations
+  against 65, its stand-still factors near rigid.
 - Landmark and sighting factors are range-bearing: ``range_bearing(x_k, point) -
   (range, bearing)``, bearing wrapped, standard deviations from the observer's header.
   A sighting's point is the observed robot's position at its keyframe of the same time.
@@ -63,7 +65,7 @@ from ccslam.records import RobotLog
 #: the longest gap between two keyframes of a robot, seconds.
 KEYFRAME_GAP = 1.0
 #: standard deviations (m, m, rad) added in quadrature to every odometry factor.
-COV_FLOOR_STD = np.array([1e-5, 1e-5, 1e-5])
+COV_FLOOR_STD = np.array([1e-4, 1e-4, 1e-4])
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,7 +25,8 @@ measurement factors when ``robust`` (``rho(s) = s`` for ``s <= k^2``, ``2 k sqrt
 beyond, ``k`` = :data:`HUBER_K` whitened units: a gross outlier pulls with a bounded
 force). Each iteration re-weights (IRLS), builds ``H = J^T W J`` and ``g = J^T W e``, and
 solves ``(H + lambda diag(H)) dx = -g`` by a sparse LU; a step that lowers the cost is
-taken and ``lambda`` shrinks, else ``lambda`` grows.
+taken and ``lambda`` shrinks by the gain ratio (actual over predicted decrease; Nielsen's
+rule), else ``lambda`` grows.
 
 Covariances
 -----------
@@ -353,8 +354,8 @@ def refine(
     *,
     anchor: int,
     robust: bool = True,
-    max_iterations: int = 100,
-    tolerance: float = 1e-10,
+    max_iterations: int = 200,
+    tolerance: float = 1e-8,
 ) -> RefineResult:
     """The least-squares solution of the problem restricted to ``robots`` (module docstring).
 
@@ -369,7 +370,8 @@ def refine(
         observation.
     anchor : the robot whose first pose is fixed at the origin.
     robust : Huber's kernel on the measurement factors.
-    max_iterations : LM iterations at most; tolerance : relative cost change that stops it.
+    max_iterations : LM iterations at most; tolerance : the relative cost change, or the
+        largest change of an unknown (m, rad), below which it stops.
 
     Returns
     -------
@@ -389,23 +391,32 @@ def refine(
     lms = _initial_landmarks(problem, layout, x, dict(initial_landmarks or {}))
     parts = _linearise(problem, layout, x, lms)
     cost = before = _cost(parts, robust)
-    lam, iterations, converged = 1e-4, 0, False
+    lam, nu, iterations, converged = 1e-4, 2.0, 0, False
     while iterations < max_iterations and not converged:
         iterations += 1
         h, g = _normal_equations(parts, layout.n, robust)
         diag = h.diagonal()
+        floor = 1e-12 * max(1.0, float(diag.max()))
         while True:
-            damped = h + sp.diags(lam * (diag + 1e-12 * max(1.0, float(diag.max()))))
-            step = -_solve(damped.tocsc(), g)
+            step = -_solve((h + sp.diags(lam * (diag + floor))).tocsc(), g)
             nx, nl = _apply(layout, x, lms, step)
             nparts = _linearise(problem, layout, nx, nl)
             ncost = _cost(nparts, robust)
-            if ncost <= cost:
-                converged = cost - ncost <= tolerance * max(cost, 1e-300)
+            # the gain ratio: actual over predicted decrease of the cost e^T W e, whose
+            # Gauss-Newton model is cost + 2 step.g + step.H step
+            predicted = -(2.0 * float(step @ g) + float(step @ (h @ step)))
+            gain = (cost - ncost) / predicted if predicted > 0.0 else -1.0
+            if gain > 0.0:
+                # converged: the cost or the step no longer changes by more than tolerance
+                converged = cost - ncost <= tolerance * max(cost, 1e-300) or bool(
+                    np.max(np.abs(step), initial=0.0) <= tolerance
+                )
                 x, lms, parts, cost = nx, nl, nparts, ncost
-                lam = max(lam / 10.0, 1e-12)
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)  # Nielsen's update
+                nu = 2.0
                 break
-            lam *= 10.0
+            lam *= nu
+            nu *= 2.0
             if lam > 1e12:
                 converged = True  # no step lowers the cost: a minimum to the solver's precision
                 break
@@ -413,21 +424,41 @@ def refine(
     return _finish(problem, layout, state, robust, t0)
 
 
+class _Factor:
+    """A sparse LU of a symmetric positive definite matrix, scaled to a unit diagonal.
+
+    ``A = D^-1/2 S D^-1/2`` with ``S`` of unit diagonal: the unknowns' scales differ by
+    orders (a landmark seen a thousand times, a heading held by a standing robot), and
+    the scaling keeps the factorisation's error at that of ``S``'s condition. The order
+    ``MMD_AT_PLUS_A`` (minimum degree on the symmetric pattern) gave the least fill on
+    these problems (a chain of poses per robot and a dense border of landmarks).
+    """
+
+    def __init__(self, a: sp.csc_matrix, what: str) -> None:
+        diag = a.diagonal()
+        if not np.all(diag > 0.0):
+            raise RefineError(f"refine: the {what} has a zero or negative diagonal entry")
+        self.d = 1.0 / np.sqrt(diag)
+        scale = sp.diags(self.d)
+        try:
+            self.lu = spla.splu((scale @ a @ scale).tocsc(), permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
+            raise RefineError(f"refine: the {what} is singular ({exc})") from exc
+
+    def solve(self, b: FloatArray) -> FloatArray:
+        d = self.d if b.ndim == 1 else self.d[:, None]
+        return np.asarray(d * self.lu.solve(d * b), dtype=np.float64)
+
+
 def _solve(a: sp.csc_matrix, b: FloatArray) -> FloatArray:
-    try:
-        return np.asarray(spla.splu(a, permc_spec="MMD_AT_PLUS_A").solve(b), dtype=np.float64)
-    except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
-        raise RefineError(f"refine: the normal equations are singular ({exc})") from exc
+    return _Factor(a, "normal equations").solve(b)
 
 
 def _covariances(
     h: sp.csc_matrix, layout: _Layout, scale: float
 ) -> tuple[FloatArray, dict[int, FloatArray]]:
     """Landmark marginals (L, 2, 2) and first-pose covariances from columns of ``H^-1``."""
-    try:
-        lu = spla.splu(h, permc_spec="MMD_AT_PLUS_A")
-    except RuntimeError as exc:
-        raise RefineError(f"refine: the information matrix is singular ({exc})") from exc
+    lu = _Factor(h, "information matrix")
     wanted = [layout.lm0 + np.arange(2 * layout.sig.size)]
     starts = [r for r in layout.robots if layout.pose_col[r][0] >= 0]
     wanted += [layout.pose_col[r][0] + np.arange(3) for r in starts]
