@@ -51,7 +51,7 @@ Conventions, which a solver must follow:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,19 +153,30 @@ class FactorProblem:
         """(L,) int64 every observed signature, ascending."""
         return np.unique(self.landmarks.sig)
 
-    def linked_robots(self) -> tuple[int, ...]:
-        """The robots tied to the master by shared landmarks and sightings, master included.
+    def linked_robots(
+        self, among: Collection[int] | None = None, root: int | None = None
+    ) -> tuple[int, ...]:
+        """The robots tied to ``root`` by shared landmarks and sightings, ``root`` included.
 
-        Any other robot (with its landmarks) has a free rigid motion against the master's
-        frame: the problem has no unique optimum until it is left out.
+        Only the robots ``among`` (default: every chain's) and their factors count; ``root``
+        defaults to the master. Any other robot (with its landmarks) has a free rigid
+        motion against ``root``'s frame: the problem has no unique optimum until it is left
+        out.
         """
+        chosen = set(self.chains if among is None else among)
+        start = self.master if root is None else root
         lm, sg = self.landmarks, self.sightings
         seen_by: dict[int, set[int]] = {}
         for r, s in zip(lm.robot.tolist(), lm.sig.tolist(), strict=True):
-            seen_by.setdefault(s, set()).add(r)
+            if r in chosen:
+                seen_by.setdefault(s, set()).add(r)
         edges = [tuple(sorted(rs)) for rs in seen_by.values() if len(rs) > 1]
-        edges += list(zip(sg.observer.tolist(), sg.other.tolist(), strict=True))
-        linked = {self.master}
+        edges += [
+            (a, b)
+            for a, b in zip(sg.observer.tolist(), sg.other.tolist(), strict=True)
+            if a in chosen and b in chosen
+        ]
+        linked = {start}
         grew = True
         while grew:
             grew = False

@@ -160,7 +160,7 @@ def _placement_to_dict(p: Placement, trajectory: np.ndarray | None) -> dict[str,
 def global_map_to_dict(global_map: GlobalMap) -> dict[str, Any]:
     """``global_map.json`` as a JSON-ready dict."""
     g = global_map
-    return {
+    doc: dict[str, Any] = {
         "format": GLOBAL_MAP_FORMAT,
         "version": VERSION,
         "master": g.master,
@@ -171,6 +171,9 @@ def global_map_to_dict(global_map: GlobalMap) -> dict[str, Any]:
         },
         "conflicts": g.conflicts,
     }
+    if g.refine is not None:
+        doc["refine"] = refine_summary_to_dict(g.refine)
+    return doc
 
 
 # -------------------------------------------------------------- from documents
@@ -384,6 +387,7 @@ def global_map_from_dict(d: Any, source: str = "<global map>") -> GlobalMap:
         placements=placements,
         trajectories=trajectories,
         conflicts=r.integer(doc.get("conflicts", 0), "conflicts"),
+        refine=_refine_summary(r, doc["refine"], "refine") if "refine" in doc else None,
     )
 
 

@@ -283,7 +283,9 @@ class GlobalMap:
     placements : robot id to its placement; every robot of the run is here.
     trajectories : robot id to its ``(T, 4)`` trajectory in the global frame (aligned
         robots only).
-    conflicts : same-signature pairs that failed the Mahalanobis gate.
+    conflicts : same-signature pairs that failed the merge's Mahalanobis gate.
+    refine : what the joint least-squares refinement did, or ``None`` when the map is the
+        merge's (not refined).
     """
 
     master: int
@@ -294,3 +296,4 @@ class GlobalMap:
     placements: Mapping[int, Placement]
     trajectories: Mapping[int, FloatArray]
     conflicts: int = 0
+    refine: RefineSummary | None = None

@@ -60,6 +60,11 @@ from ccslam.geometry import point_from_range_bearing, wrap_angle
 HUBER_K = math.sqrt(-2.0 * math.log(0.01))
 #: columns of H^-1 taken per solve when the covariances are extracted
 _CHUNK = 64
+#: m: below it a range-bearing factor's Jacobian is taken at this range. A bearing is not
+#: defined at range 0, and 1 / r would blow the factor's information up (Dataset7: a
+#: down-weighted misread put its landmark on a keyframe's position, and the information
+#: matrix lost 19 orders of magnitude of conditioning)
+_MIN_RANGE = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +214,7 @@ def _range_bearing(
 ) -> tuple[FloatArray, FloatArray]:
     """Whitened range-bearing residuals (F, 2) and Jacobians (F, 2, 5) wrt (pose, point)."""
     dx, dy = point[:, 0] - pose[:, 0], point[:, 1] - pose[:, 1]
-    q = np.maximum(dx * dx + dy * dy, 1e-18)
+    q = np.maximum(dx * dx + dy * dy, _MIN_RANGE**2)
     r = np.sqrt(q)
     e = np.column_stack([r - z[:, 0], wrap_angle(np.arctan2(dy, dx) - pose[:, 2] - z[:, 1])])
     jac = np.zeros((e.shape[0], 2, 5))
@@ -470,7 +475,18 @@ def _covariances(
         block[:, a : a + rhs.shape[1]] = lu.solve(rhs)[cols]
     block = 0.5 * (block + block.T) * scale
     n_lm = 2 * layout.sig.size
-    lm_cov = np.stack([block[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(layout.sig.size)])
+    i = np.arange(layout.sig.size)
+    lm_cov = np.zeros((i.size, 2, 2))
+    for a in (0, 1):
+        for b in (0, 1):
+            lm_cov[:, a, b] = block[2 * i + a, 2 * i + b]
+    det = lm_cov[:, 0, 0] * lm_cov[:, 1, 1] - lm_cov[:, 0, 1] ** 2
+    if not np.all((lm_cov[:, 0, 0] > 0.0) & (det > 0.0)):
+        bad = int(layout.sig[int(np.argmin(det))])
+        raise RefineError(
+            f"refine: landmark {bad}'s marginal covariance is not positive definite "
+            "(the information matrix is numerically singular)"
+        )
     start = {layout.anchor: np.zeros((3, 3))}
     for j, r in enumerate(starts):
         o = n_lm + 3 * j
