@@ -7,23 +7,32 @@ them less than wall time.
     .venv/bin/python benchmarks/bench_fastslam2.py                # everything
     .venv/bin/python benchmarks/bench_fastslam2.py throughput landmarks
     .venv/bin/python benchmarks/bench_fastslam2.py accuracy --scenarios grid100-4robots
+    .venv/bin/python benchmarks/bench_fastslam2.py gate --scenarios small-4robots \
+        grid100-4robots --splits 100x1 10x10 1x100 --seeds 3
+    .venv/bin/python benchmarks/bench_fastslam2.py gate --scenarios /tmp/mrclam7  # imported
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import platform
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from ccslam import metrics
-from ccslam.fastslam2 import run_filter, run_island
+from ccslam.fastslam2 import run_filter, run_island, run_islands
 from ccslam.geometry import range_bearing
-from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
+from ccslam.islands import IslandStreams
+from ccslam.landmark_ekf import GATE_CHI2
+from ccslam.logio import read_log
+from ccslam.mapio import read_truth
+from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise, Truth
 from ccslam.scenario import load_scenario
 from ccslam.schedule import dead_reckoning
 from ccslam.sim import circle_log, simulate
@@ -236,14 +245,56 @@ def circle_scene() -> None:
         )
 
 
+def logs_and_truth(name: str) -> tuple[list[RobotLog], Truth]:
+    """A scenario simulated, or a folder of logs and its ``truth.json`` (an imported set)."""
+    folder = Path(name)
+    if folder.is_dir():
+        logs = [read_log(f) for f in sorted(folder.glob("robot-*.jsonl"))]
+        return logs, read_truth(folder / "truth.json")
+    sim = simulate(load_scenario(name))
+    return list(sim.logs), sim.truth
+
+
+def gate(scenarios: list[str], splits: list[tuple[int, int]], seeds: int) -> None:
+    """The chosen maps with the gate and without it, on scenarios or imported log folders."""
+    print(f"\n## The gate ({seeds} seeds x every robot per row; islands batched)")
+    print("| scenario | M x K | gate | mean landmark RMSE (m) | median | gated, chosen |")
+    print("|---|---|---|---|---|---|")
+    for name in scenarios:
+        logs, truth = logs_and_truth(name)
+        for M, K in splits:
+            for g in (GATE_CHI2, math.inf):
+                rmse, gated = [], []
+                for seed in range(seeds):
+                    for lg in logs:
+                        streams = [
+                            IslandStreams(
+                                np.random.default_rng([seed, lg.robot, task, 0]),
+                                np.random.default_rng([seed, lg.robot, task, 1]),
+                            )
+                            for task in range(M)
+                        ]
+                        maps = run_islands(lg, K, streams, gate=g)
+                        best = max(maps, key=lambda m: m.log_weight)
+                        rmse.append(metrics.landmark_rmse(best, truth, lg.robot))
+                        gated.append(best.counts["gated"] / lg.lm_t.size)
+                label = f"{g:.2f}" if math.isfinite(g) else "none"
+                print(
+                    f"| {name} | {M} x {K} | {label} | {np.mean(rmse):.3f} | "
+                    f"{np.median(rmse):.3f} | {100 * np.mean(gated):.2f} % |",
+                    flush=True,
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "sections",
         nargs="*",
         default=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy"],
-        choices=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy"],
+        choices=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy", "gate"],
     )
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per row of gate")
     parser.add_argument("--scenarios", nargs="+", default=["grid100-4robots", "grid300-4robots"])
     parser.add_argument(
         "--splits",
@@ -265,6 +316,8 @@ def main() -> None:
             circle_scene()
         elif section == "baselines":
             baselines()
+        elif section == "gate":
+            gate(args.scenarios, splits, args.seeds)
         else:
             accuracy(args.scenarios, splits)
 
