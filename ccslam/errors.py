@@ -40,12 +40,12 @@ class DatasetError(CcslamError):
     """A recorded dataset to import is missing a file or has a malformed row (``FILE:LINE``)."""
 
 
-class FactorError(CcslamError):
-    """Logs or times from which the factor-graph problem cannot be built."""
-
-
 class OutputError(CcslamError):
     """An output file or folder cannot be written, or would replace what ccslam did not write."""
+
+
+class FactorError(CcslamError):
+    """Logs or times from which the factor-graph problem cannot be built."""
 
 
 class RefineError(CcslamError):
