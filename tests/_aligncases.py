@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from _mapfactory import local_trajectory, make_map, observed_map, sightings
+from _mapfactory import MapExtras, local_trajectory, make_map, observed_map, sightings
 
 from ccslam.geometry import compose, inverse, wrap_angle
 from ccslam.records import LocalMap, RobotSightings, SensorNoise
@@ -15,6 +15,15 @@ def transform_error(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, flo
     """Translation (m) and rotation (rad) of ``truth^-1 * estimate``."""
     e = compose(inverse(truth), estimate)
     return float(np.hypot(e[0], e[1])), abs(float(e[2]))
+
+
+def pose_at(path: np.ndarray, tt: np.ndarray) -> np.ndarray:
+    """Poses ``(len(tt), 3)`` of a path ``(N, 4)`` of rows ``t, x, y, theta``, interpolated
+    at the times ``tt`` (the heading unwrapped, not wrapped back)."""
+    t = path[:, 0]
+    return np.column_stack(
+        [np.interp(tt, t, path[:, k]) for k in (1, 2)] + [np.interp(tt, t, np.unwrap(path[:, 3]))]
+    )
 
 
 def moving_pair(
@@ -32,20 +41,20 @@ def moving_pair(
     start_a = np.zeros(3)
     start_b = a_from_b
     ts = t[::4]
-    xa = lambda tt: np.column_stack(  # noqa: E731
-        [np.interp(tt, t, path_a[:, k]) for k in (1, 2)]
-        + [np.interp(tt, t, np.unwrap(path_a[:, 3]))]
+    sa = sightings(
+        ts,
+        np.full(ts.size, 2),
+        pose_at(path_a, ts),
+        pose_at(path_b, ts)[:, :2],
+        start_a,
+        rng=rng,
+        sensor=noise,
     )
-    xb = lambda tt: np.column_stack(  # noqa: E731
-        [np.interp(tt, t, path_b[:, k]) for k in (1, 2)]
-        + [np.interp(tt, t, np.unwrap(path_b[:, 3]))]
-    )
-    sa = sightings(ts, np.full(ts.size, 2), xa(ts), xb(ts)[:, :2], start_a, rng=rng, sensor=noise)
     sb = sightings(
         ts + dt,
         np.full(ts.size, 1),
-        xb(ts + dt),
-        xa(ts + dt)[:, :2],
+        pose_at(path_b, ts + dt),
+        pose_at(path_a, ts + dt)[:, :2],
         start_b,
         rng=rng,
         sensor=noise,
@@ -63,7 +72,7 @@ def moving_pair(
         np.zeros(0, np.int64),
         z,
         zc,
-        trajectory=local_trajectory(start_a, np.column_stack([tt, xa(tt)])),
+        trajectory=local_trajectory(start_a, np.column_stack([tt, pose_at(path_a, tt)])),
         sightings=sa,
         sensor=sensor,
     )
@@ -72,7 +81,7 @@ def moving_pair(
         np.zeros(0, np.int64),
         z,
         zc,
-        trajectory=local_trajectory(start_b, np.column_stack([tt, xb(tt)])),
+        trajectory=local_trajectory(start_b, np.column_stack([tt, pose_at(path_b, tt)])),
         sightings=sb,
         sensor=sensor,
     )
@@ -91,8 +100,8 @@ def branch_maps(
     sig = np.arange(world.shape[0], dtype=np.int64)
     sig_a = np.r_[sig[:own], sig[own : own + shared]]
     sig_b = np.r_[sig[own : own + shared], sig[own + shared :]]
-    kw_a: dict[str, object] = {}
-    kw_b: dict[str, object] = {}
+    kw_a: MapExtras = {}
+    kw_b: MapExtras = {}
     if meet:
         a0, b0, truth = moving_pair(rng, dt=0.0, noise=SENSOR)
         kw_a = {"trajectory": a0.trajectory, "sightings": a0.sightings, "sensor": SENSOR}

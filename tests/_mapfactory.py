@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -21,18 +22,27 @@ def random_covs(rng: np.random.Generator, n: int, sigma: float) -> FloatArray:
     """``(n, 2, 2)`` SPD covariances with axis variances in ``[0.5, 2] sigma^2``, any axes."""
     axes = sigma**2 * rng.uniform(0.5, 2.0, size=(n, 2))
     r = rotation(rng.uniform(-np.pi, np.pi, size=n))
-    return np.einsum("nab,nb,ncb->nac", r, axes, r)
+    return np.asarray(np.einsum("nab,nb,ncb->nac", r, axes, r), dtype=np.float64)
 
 
 def noisy(rng: np.random.Generator, mean: FloatArray, cov: FloatArray) -> FloatArray:
     """One draw from ``N(mean_k, cov_k)`` per row."""
     chol = np.linalg.cholesky(cov)
-    return mean + np.einsum("nab,nb->na", chol, rng.standard_normal(mean.shape))
+    draw = np.einsum("nab,nb->na", chol, rng.standard_normal(mean.shape))
+    return np.asarray(mean + draw, dtype=np.float64)
 
 
 def empty_sightings() -> RobotSightings:
     z = np.zeros(0)
     return RobotSightings(z, np.zeros(0, dtype=np.int64), z, z, np.zeros((0, 3)))
+
+
+class MapExtras(TypedDict, total=False):
+    """The optional keywords of :func:`make_map`, passed on by :func:`observed_map`."""
+
+    trajectory: FloatArray | None
+    sightings: RobotSightings | None
+    sensor: SensorNoise | None
 
 
 def make_map(
@@ -67,12 +77,12 @@ def observed_map(
     world_xy: FloatArray,
     *,
     sigma: float,
-    **kwargs: object,
+    **kwargs: Unpack[MapExtras],
 ) -> LocalMap:
     """The landmarks ``sig`` at world positions ``world_xy``, seen in the robot's frame."""
     local = transform_to(world_from_local, world_xy)
     cov = random_covs(rng, sig.size, sigma)
-    return make_map(robot, sig, noisy(rng, local, cov), cov, **kwargs)  # type: ignore[arg-type]
+    return make_map(robot, sig, noisy(rng, local, cov), cov, **kwargs)
 
 
 def sightings(

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
+from numpy.typing import ArrayLike
 
 from ccslam import metrics
 from ccslam.errors import FilterError
-from ccslam.fastslam2 import run_filter, run_island
+from ccslam.fastslam2 import ParticleSet, run_filter, run_island
 from ccslam.geometry import motion_step, range_bearing
 from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
 from ccslam.schedule import dead_reckoning
@@ -20,16 +22,16 @@ F64 = np.float64
 
 
 def make_log(
-    odom_t=(),
-    odom_v=(),
-    odom_w=(),
-    lm=(),
-    rb=(),
+    odom_t: ArrayLike = (),
+    odom_v: ArrayLike = (),
+    odom_w: ArrayLike = (),
+    lm: ArrayLike = (),
+    rb: ArrayLike = (),
     *,
-    sigma_v=0.05,
-    sigma_w=0.02,
-    sigma_range=0.1,
-    sigma_bearing=0.02,
+    sigma_v: float = 0.05,
+    sigma_w: float = 0.02,
+    sigma_range: float = 0.1,
+    sigma_bearing: float = 0.02,
 ) -> RobotLog:
     """A log from explicit records; ``lm`` rows ``(t, sig, range, bearing)``, ``rb`` the same."""
     lm_a = np.asarray(lm, dtype=F64).reshape(-1, 4)
@@ -60,7 +62,7 @@ def synthetic(seed: int, *, duration: float = 15.0) -> tuple[RobotLog, np.ndarra
     return circle_log(seed, duration=duration, obs_every=5, source="<test>")
 
 
-def mixture(ps):
+def mixture(ps: ParticleSet) -> tuple[np.ndarray, np.ndarray]:
     """The particle set's landmark posterior: weighted mean and covariance (with spread)."""
     w = np.exp(ps.log_weights)
     mu = np.einsum("p,pld->ld", w, ps.lm_mean)
@@ -322,7 +324,9 @@ def test_island_local_map_layout() -> None:
     t = m.trajectory[:, 0]
     assert t[0] == 0.0
     assert m.trajectory[0, 1:].tolist() == [0.0, 0.0, 0.0]
-    assert t[-1] == log.time_span()[1]
+    span = log.time_span()
+    assert span is not None
+    assert t[-1] == span[1]
     assert np.all(np.diff(t) > 0)
     assert np.all(np.diff(t) <= 0.7 + 1e-12)
     assert np.all(np.abs(m.trajectory[:, 3]) <= np.pi)
@@ -367,7 +371,7 @@ def test_header_only_log_gives_an_empty_map() -> None:
         ({"trajectory_dt": 0.0}, "trajectory_dt"),
     ],
 )
-def test_bad_arguments_are_refused(kwargs, match) -> None:
+def test_bad_arguments_are_refused(kwargs: dict[str, Any], match: str) -> None:
     args = {"n_particles": 2, **kwargs}
     with pytest.raises(FilterError, match=match):
         run_island(make_log(lm=[(0.0, 1, 2.0, 0.0)]), rng=np.random.default_rng(0), **args)

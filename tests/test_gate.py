@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ccslam.fastslam2 import run_filter, run_island
+from ccslam.fastslam2 import Proposal, run_filter, run_island
 from ccslam.landmark_ekf import GATE_CHI2, GATE_PROBABILITY, SensorModel
 from ccslam.records import LocalMap, RobotLog
 from ccslam.scenario import load_scenario
@@ -62,7 +62,7 @@ def _assert_close_maps(a: LocalMap, b: LocalMap) -> None:
 
 
 @pytest.mark.parametrize(("P", "proposal"), [(1, "fastslam2"), (8, "fastslam2"), (8, "fastslam1")])
-def test_a_gross_outlier_is_gated_counted_and_moves_no_landmark(P: int, proposal) -> None:
+def test_a_gross_outlier_is_gated_counted_and_moves_no_landmark(P: int, proposal: Proposal) -> None:
     log, _, _ = circle_log(5, duration=20.0, obs_every=5)
     outlier, removed = _outlier_and_removed(log)
     a = run_island(outlier, P, np.random.default_rng([2, P]), proposal=proposal)

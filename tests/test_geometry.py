@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from _mapfactory import random_covs
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from numpy.typing import ArrayLike
 
 from ccslam import geometry as g
+from ccslam.arrays import FloatArray
 
 # no deadline: timing belongs in benchmarks, not in tests
 prop = settings(deadline=None, max_examples=200)
@@ -24,13 +28,13 @@ poses = st.tuples(coord, coord, st.floats(-20.0, 20.0)).map(np.array)
 points = st.tuples(coord, coord).map(np.array)
 
 
-def angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def angle_diff(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Smallest absolute angle between a and b (robust at the +-pi seam)."""
-    d = np.asarray(a) - np.asarray(b)
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
     return np.abs(np.arctan2(np.sin(d), np.cos(d)))
 
 
-def scale_of(*arrays: np.ndarray) -> float:
+def scale_of(*arrays: ArrayLike) -> float:
     """1 + the largest coordinate involved: absolute errors grow with it."""
     return 1.0 + max(float(np.max(np.abs(np.asarray(x)))) for x in arrays)
 
@@ -322,7 +326,9 @@ def test_rotate_and_perp_are_rotations_of_rows(theta: float, p: np.ndarray) -> N
     assert np.allclose(g.perp(p), g.rotate(np.pi / 2, p), atol=TOL * (1 + np.abs(p).max()))
 
 
-def numeric_jacobian(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:  # type: ignore[no-untyped-def]
+def numeric_jacobian(
+    f: Callable[[FloatArray], FloatArray], x: FloatArray, h: float = 1e-6
+) -> FloatArray:
     cols = []
     for k in range(x.size):
         dx = np.zeros_like(x)

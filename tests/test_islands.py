@@ -16,7 +16,7 @@ from ccslam.islands import (
     resample_degenerate,
     reweight,
 )
-from ccslam.records import LocalMap
+from ccslam.records import LocalMap, RobotLog
 from ccslam.scenario import load_scenario
 from ccslam.schedule import build_schedule
 from ccslam.sim import circle_log, simulate
@@ -42,7 +42,7 @@ def assert_same_map(a: LocalMap, b: LocalMap) -> None:
 
 
 @pytest.fixture(scope="module")
-def dense_log():
+def dense_log() -> RobotLog:
     """A circle among 30 landmarks, every one in range: groups of up to 30 known ones
     (numpy's pairwise sums work in blocks of 8)."""
     log, _, _ = circle_log(11, duration=12.0, n_landmarks=30, spread=8.0, max_range=30.0)
@@ -113,7 +113,9 @@ def test_reweight_and_resampling_reduce_per_island() -> None:
 
 
 @pytest.mark.parametrize(("P", "threshold"), [(1, 0.5), (6, 0.9)])
-def test_an_island_in_any_batch_is_the_island_alone(dense_log, P: int, threshold: float) -> None:
+def test_an_island_in_any_batch_is_the_island_alone(
+    dense_log: RobotLog, P: int, threshold: float
+) -> None:
     n = 7
     alone = [
         next(run_islands(dense_log, P, [streams(i)], resample_threshold=threshold))
@@ -146,14 +148,14 @@ def test_an_island_in_any_batch_is_the_island_alone(dense_log, P: int, threshold
         assert_same_map(part[j], alone[i])
 
 
-def test_fastslam1_islands_in_a_batch_are_the_islands_alone(dense_log) -> None:
+def test_fastslam1_islands_in_a_batch_are_the_islands_alone(dense_log: RobotLog) -> None:
     alone = [next(run_islands(dense_log, 4, [streams(i)], proposal="fastslam1")) for i in (1, 2)]
     both = list(run_islands(dense_log, 4, [streams(1), streams(2)], proposal="fastslam1"))
     for a, b in zip(alone, both, strict=True):
         assert_same_map(a, b)
 
 
-def test_run_island_is_a_batch_of_one_with_the_generator_s_children(dense_log) -> None:
+def test_run_island_is_a_batch_of_one_with_the_generator_s_children(dense_log: RobotLog) -> None:
     a = run_island(dense_log, 3, np.random.default_rng([3, 1]))
     (b,) = run_islands(dense_log, 3, [IslandStreams.spawn(np.random.default_rng([3, 1]))])
     assert_same_map(a, b)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,19 +17,16 @@ from ccslam import logio
 from ccslam.errors import LogFormatError
 from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
 
-HEADER = {
-    "type": "header",
-    "format": "ccslam-log",
-    "version": 1,
-    "robot": 1,
+NOISE = {
     "motion": {"sigma_v": 0.05, "sigma_w": 0.02},
     "sensor": {"sigma_range": 0.1, "sigma_bearing": 0.02},
 }
+HEADER = {"type": "header", "format": "ccslam-log", "version": 1, "robot": 1, **NOISE}
 ODOM = '{"type": "odom", "t": 1.0, "v": 0.5, "w": -0.1}'
 LANDMARK = '{"type": "landmark", "t": 2.0, "sig": 17, "range": 5.0, "bearing": 0.3}'
 ROBOT = '{"type": "robot", "t": 3.0, "other": 2, "range": 3.1, "bearing": -0.4}'
 
-FLOAT_COLUMNS = ("odom_t", "odom_v", "odom_w", "lm_t", "lm_range", "lm_bearing")
+FLOAT_COLUMNS: tuple[str, ...] = ("odom_t", "odom_v", "odom_w", "lm_t", "lm_range", "lm_bearing")
 FLOAT_COLUMNS += ("rb_t", "rb_range", "rb_bearing")
 COLUMNS = (*FLOAT_COLUMNS, "lm_sig", "rb_other")
 
@@ -39,7 +38,7 @@ def header_line(**changes: object) -> str:
 
 
 def noise_line(group: str, key: str, value: object) -> str:
-    inner = dict(HEADER[group])  # type: ignore[call-overload]
+    inner: dict[str, object] = dict(NOISE[group])
     if value is ...:
         del inner[key]
     else:
@@ -189,7 +188,7 @@ def test_records_merged_in_time_order(tmp_path: Path) -> None:
 
 def test_merge_order_matches_a_stable_sort_by_time_then_kind() -> None:
     rng = np.random.default_rng(8)
-    log = _replaced(
+    log = dataclasses.replace(
         make_log(rng, n=3000),
         odom_t=np.sort(rng.integers(0, 20, 3000)).astype(float),
         lm_t=np.sort(rng.integers(0, 20, 3000)).astype(float),
@@ -593,13 +592,8 @@ def test_corrupt_gzip(tmp_path: Path) -> None:
 # --- writing: refusal and atomicity ------------------------------------------------------
 
 
-def _replaced(log: RobotLog, **columns: object) -> RobotLog:
-    fields = {name: getattr(log, name) for name in RobotLog.__slots__}
-    fields.update(columns)
-    return RobotLog(**fields)  # type: ignore[arg-type]
-
-
-BAD_LOGS = {
+# Any: the values break RobotLog's own column types on purpose (a float lm_sig, ...)
+BAD_LOGS: dict[str, dict[str, Any]] = {
     "t-backwards": {"odom_t": np.array([1.0, 0.5])},
     "nan": {"odom_v": np.array([np.nan, 0.0])},
     "inf-bearing": {"lm_bearing": np.array([np.inf])},
@@ -620,9 +614,7 @@ BAD_LOGS = {
 
 
 @pytest.mark.parametrize("change", BAD_LOGS.values(), ids=BAD_LOGS.keys())
-def test_write_refuses_a_log_it_could_not_read_back(
-    tmp_path: Path, change: dict[str, object]
-) -> None:
+def test_write_refuses_a_log_it_could_not_read_back(tmp_path: Path, change: dict[str, Any]) -> None:
     base = RobotLog(
         header=LogHeader(3, MotionNoise(0.1, 0.1), SensorNoise(0.1, 0.1)),
         odom_t=np.array([0.0, 1.0]),
@@ -638,7 +630,7 @@ def test_write_refuses_a_log_it_could_not_read_back(
         rb_bearing=np.array([0.0]),
     )
     logio.write_log(tmp_path / "ok.jsonl", base)  # the base itself is fine
-    bad = _replaced(base, **change)
+    bad = dataclasses.replace(base, **change)
     with pytest.raises(LogFormatError, match=r"bad\.jsonl: cannot write the log: "):
         logio.write_log(tmp_path / "bad.jsonl", bad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.jsonl"]
@@ -679,7 +671,7 @@ def test_write_replaces_an_existing_file(tmp_path: Path) -> None:
 
 
 def test_writer_wraps_bearings() -> None:
-    log = _replaced(
+    log = dataclasses.replace(
         make_log(np.random.default_rng(7), n=5),
         lm_bearing=np.array([-np.pi, 4.0, 0.5, -4.0, np.pi]),
     )

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -145,9 +147,11 @@ def test_truth_round_trip(tmp_path: Path) -> None:
         (lambda d: d["landmarks"].append(dict(d["landmarks"][0])), "signatures must be unique"),
     ],
 )
-def test_bad_global_map_is_refused_naming_the_field(mutate: object, rule: str) -> None:
+def test_bad_global_map_is_refused_naming_the_field(
+    mutate: Callable[[dict[str, Any]], object], rule: str
+) -> None:
     doc = global_map_to_dict(_global_map(np.random.default_rng(2)))
-    mutate(doc)  # type: ignore[operator]
+    mutate(doc)
     with pytest.raises(MapFormatError) as err:
         global_map_from_dict(doc, "g.json")
     assert str(err.value).startswith("g.json: ")
@@ -219,9 +223,11 @@ def test_pair_alignment_survives_json() -> None:
         (lambda d: d.update(version=1.0), "robot-2.json: version: is not 1 (1.0)"),
     ],
 )
-def test_local_map_fields_are_checked_by_path(mutate: object, text: str) -> None:
+def test_local_map_fields_are_checked_by_path(
+    mutate: Callable[[dict[str, Any]], object], text: str
+) -> None:
     doc = local_map_to_dict(_local_map(np.random.default_rng(4)))
-    mutate(doc)  # type: ignore[operator]
+    mutate(doc)
     with pytest.raises(MapFormatError) as err:
         local_map_from_dict(doc, "robot-2.json")
     assert str(err.value).startswith(text), str(err.value)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import ArrayLike
 
 from ccslam import metrics
 from ccslam.errors import MetricError
@@ -30,7 +31,7 @@ def world_truth() -> tuple[Truth, np.ndarray, np.ndarray]:
     return truth, local, lm_local
 
 
-def local_map(sig, mean, robot=2) -> LocalMap:
+def local_map(sig: list[int], mean: ArrayLike, robot: int = 2) -> LocalMap:
     n = len(sig)
     empty = np.zeros(0)
     return LocalMap(

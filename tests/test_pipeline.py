@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,7 +119,7 @@ def test_task_rng_depends_on_every_id_only() -> None:
         task_rng(0, 7, 2, 3)
 
 
-def test_run_tasks_gives_each_line_what_it_gives_alone(small_logs) -> None:
+def test_run_tasks_gives_each_line_what_it_gives_alone(small_logs: Path) -> None:
     logs = {f"robot-{r}.jsonl": read_log(small_logs / f"robot-{r}.jsonl") for r in (1, 2)}
     lines = [  # two robots, two island sizes, interleaved: three groups
         ManifestEntry(1, 0, 2, "robot-1.jsonl"),
@@ -135,7 +136,7 @@ def test_run_tasks_gives_each_line_what_it_gives_alone(small_logs) -> None:
         assert candidate_to_dict(candidate) == candidate_to_dict(alone)
 
 
-def test_run_tasks_refuses_a_line_whose_log_is_another_robot_s(small_logs) -> None:
+def test_run_tasks_refuses_a_line_whose_log_is_another_robot_s(small_logs: Path) -> None:
     logs = {"robot-1.jsonl": read_log(small_logs / "robot-1.jsonl")}
     with pytest.raises(PipelineError, match="manifest says robot 2"):
         list(run_tasks([ManifestEntry(2, 0, 1, "robot-1.jsonl")], logs, seed=0))

@@ -22,7 +22,10 @@ def edge(
 def test_place_robots_chains_through_a_third_robot_and_reports_the_unaligned() -> None:
     frames = {1: np.zeros(3), 2: np.array([5.0, 1.0, 0.4]), 3: np.array([-3.0, 8.0, -2.0])}
     frames[4] = np.array([1.0, 1.0, 1.0])
-    rel = lambda t, s: between(frames[t], frames[s])  # noqa: E731
+
+    def rel(t: int, s: int) -> np.ndarray:
+        return between(frames[t], frames[s])
+
     pairs = [
         edge(1, 2, rel(1, 2), 1e-4),
         edge(3, 2, rel(3, 2), 1e-4),  # robot 3 only overlaps robot 2, and as the target
@@ -40,11 +43,12 @@ def test_place_robots_chains_through_a_third_robot_and_reports_the_unaligned() -
         tf = out[r].transform
         assert tf is not None
         assert np.allclose(tf, frames[r], atol=1e-12)
-    c2, c3 = out[2].cov, out[3].cov
+    c2, c3, c_edge = out[2].cov, out[3].cov, pairs[1].cov
     assert c2 is not None
     assert c3 is not None
+    assert c_edge is not None
     # uncertainty grows along the chain: robot 3 carries robot 2's and its own edge's
-    assert np.trace(c3) > np.trace(c2) + np.trace(pairs[1].cov) - 1e-12  # type: ignore[arg-type]
+    assert np.trace(c3) > np.trace(c2) + np.trace(c_edge) - 1e-12
     assert out[4].method == "unaligned"
     assert out[4].transform is None
     assert "no sightings" in out[4].reason
@@ -52,7 +56,10 @@ def test_place_robots_chains_through_a_third_robot_and_reports_the_unaligned() -
 
 def test_place_robots_prefers_the_more_reliable_path_and_ignores_input_order() -> None:
     frames = {r: np.array([2.0 * r, -1.0 * r, 0.3 * r]) for r in range(1, 5)}
-    rel = lambda t, s: between(frames[t], frames[s])  # noqa: E731
+
+    def rel(t: int, s: int) -> np.ndarray:
+        return between(frames[t], frames[s])
+
     pairs = [
         edge(1, 4, rel(1, 4), 1.0, "rendezvous"),  # direct but poor
         edge(1, 2, rel(1, 2), 1e-3),
