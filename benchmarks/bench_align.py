@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 
-def best_of(fn, repeat: int = 5) -> float:  # type: ignore[no-untyped-def]
+def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -30,7 +31,8 @@ def main() -> None:
     from ccslam.align import align_pair
     from ccslam.merge import merge_maps
     from ccslam.placement import place_robots
-    from ccslam.ransac import ransac_align
+    from ccslam.ransac import RansacResult, ransac_align
+    from ccslam.records import GlobalMap, LocalMap, Placement
 
     truth = np.array([10.0, -5.0, 1.0])
     for n in (20, 100, 500, 2000):
@@ -43,7 +45,11 @@ def main() -> None:
         mean = source.mean.copy()
         mean[wrong] += rng.uniform(5.0, 20.0, size=(int(wrong.sum()), 2))
         source = make_map(2, source.sig, mean, source.cov)
-        dt = best_of(lambda t=target, s=source: ransac_align(t, s, np.random.default_rng(0)))
+
+        def ransac(t: LocalMap = target, s: LocalMap = source) -> RansacResult:
+            return ransac_align(t, s, np.random.default_rng(0))
+
+        dt = best_of(ransac)
         print(f"ransac_align  shared={n:5d} (30% wrong): {dt * 1e3:8.2f} ms")
 
     world4 = four_robot_world(np.random.default_rng(0))
@@ -70,12 +76,14 @@ def main() -> None:
             )
             for r in (1, 2, 3, 4)
         }
-        from ccslam.records import Placement
-
         pl = {1: Placement(1, "master", np.zeros(3), np.zeros((3, 3)), None)}
         for r in (2, 3, 4):
             pl[r] = Placement(r, "ransac", np.zeros(3), 1e-4 * np.eye(3), 12, 1)
-        dt = best_of(lambda b=big, p=pl: merge_maps(b, p))
+
+        def merge(b: dict[int, LocalMap] = big, p: dict[int, Placement] = pl) -> GlobalMap:
+            return merge_maps(b, p)
+
+        dt = best_of(merge)
         print(f"merge_maps    4 robots x {n:5d} landmarks, all shared: {dt * 1e3:8.2f} ms")
 
 

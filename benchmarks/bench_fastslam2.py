@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from ccslam import metrics
-from ccslam.fastslam2 import run_filter, run_island, run_islands
+from ccslam.fastslam2 import ParticleSet, run_filter, run_island, run_islands
 from ccslam.geometry import range_bearing
 from ccslam.islands import IslandStreams
 from ccslam.landmark_ekf import GATE_CHI2
 from ccslam.logio import read_log
 from ccslam.mapio import read_truth
-from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise, Truth
+from ccslam.records import LocalMap, LogHeader, MotionNoise, RobotLog, SensorNoise, Truth
 from ccslam.scenario import load_scenario
 from ccslam.schedule import dead_reckoning
 from ccslam.sim import circle_log, simulate
@@ -76,7 +76,11 @@ def throughput() -> None:
     print("|---|---|---|---|")
     for P in (1, 10, 100, 1000):
         rep = 3 if P <= 100 else 1
-        sec = cpu_time(lambda P=P: run_island(log, P, np.random.default_rng(0)), rep)
+
+        def island(P: int = P) -> LocalMap:
+            return run_island(log, P, np.random.default_rng(0))
+
+        sec = cpu_time(island, rep)
         print(f"| {P} | {sec:.3f} | {P * n_obs / sec:.3g} | {1e6 * sec / steps:.0f} |")
 
 
@@ -89,7 +93,7 @@ def landmarks() -> None:
         rng = np.random.default_rng(L)
         xy = rng.uniform(-50, 50, (L, 2))
         # step 0 maps all L landmarks from the exact start; steps 1.. see 10 of them
-        t = 0.1 * np.arange(n_steps + 1)
+        t = 0.1 * np.arange(n_steps + 1, dtype=np.float64)
         seen = [np.arange(L)] + [rng.choice(L, per_step, replace=False) for _ in range(n_steps)]
         lm_t = np.concatenate([np.full(s.size, t[i]) for i, s in enumerate(seen)])
         sig = np.concatenate(seen).astype(np.int64)
@@ -115,15 +119,18 @@ def landmarks() -> None:
             lm_range=log.lm_range[:L],
             lm_bearing=log.lm_bearing[:L],
         )
-        base = cpu_time(lambda lg=first: run_filter(lg, P, np.random.default_rng(0)), 2)
+
+        def mapping(lg: RobotLog = first) -> ParticleSet:
+            return run_filter(lg, P, np.random.default_rng(0))
+
+        base = cpu_time(mapping, 2)
         out = []
         for thr in (0.0, 0.5):
-            sec = cpu_time(
-                lambda lg=log, thr=thr: run_filter(
-                    lg, P, np.random.default_rng(0), resample_threshold=thr
-                ),
-                2,
-            )
+
+            def filtering(lg: RobotLog = log, thr: float = thr) -> ParticleSet:
+                return run_filter(lg, P, np.random.default_rng(0), resample_threshold=thr)
+
+            sec = cpu_time(filtering, 2)
             out.append(1e6 * (sec - base) / n_steps)
         ps = run_filter(log, P, np.random.default_rng(0))
         print(f"| {L} | {out[0]:.0f} | {out[1]:.0f} | {ps.counts['resamplings']} |")
@@ -136,7 +143,11 @@ def islands() -> None:
         total = 0.0
         per = []
         for log in sim.logs:
-            sec = cpu_time(lambda lg=log: run_island(lg, 1, np.random.default_rng(0)), 5)
+
+            def island(lg: RobotLog = log) -> LocalMap:
+                return run_island(lg, 1, np.random.default_rng(0))
+
+            sec = cpu_time(island, 5)
             per.append(
                 f"robot {log.robot}: {sec * 1e3:.0f} ms "
                 f"({np.unique(log.lm_t).size} obs times, {log.lm_t.size} obs)"
@@ -286,6 +297,12 @@ def gate(scenarios: list[str], splits: list[tuple[int, int]], seeds: int) -> Non
                 )
 
 
+def split_of(text: str) -> tuple[int, int]:
+    """``"MxK"``: M islands of K particles each."""
+    m, k = text.split("x")
+    return int(m), int(k)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -304,7 +321,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     print(f"machine: {machine()}")
-    splits = [tuple(int(v) for v in s.split("x")) for s in args.splits]
+    splits = [split_of(s) for s in args.splits]
     for section in args.sections:
         if section == "throughput":
             throughput()

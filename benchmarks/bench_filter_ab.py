@@ -41,8 +41,9 @@ def child(case_particles: int | None, callgrind_skip: bool) -> None:
 
     import ccslam
     from ccslam.fastslam2 import run_island
+    from ccslam.records import LocalMap
     from ccslam.scenario import load_scenario
-    from ccslam.sim import simulate
+    from ccslam.sim import Simulation, simulate
 
     root = os.environ["PYTHONPATH"]
     if not ccslam.__file__ or not ccslam.__file__.startswith(root):
@@ -56,11 +57,17 @@ def child(case_particles: int | None, callgrind_skip: bool) -> None:
     log = sims["grid100-4robots"].logs[0]
     out: dict[str, float] = {}
     for P in THROUGHPUT_P:
-        out[f"throughput P={P}"] = best_of(lambda P=P: run_island(log, P, np.random.default_rng(0)))
+
+        def island(P: int = P) -> LocalMap:
+            return run_island(log, P, np.random.default_rng(0))
+
+        out[f"throughput P={P}"] = best_of(island)
     for name, sim in sims.items():
-        out[f"islands {name} P=1"] = best_of(
-            lambda sim=sim: [run_island(lg, 1, np.random.default_rng(0)) for lg in sim.logs]
-        )
+
+        def islands(sim: Simulation = sim) -> list[LocalMap]:
+            return [run_island(lg, 1, np.random.default_rng(0)) for lg in sim.logs]
+
+        out[f"islands {name} P=1"] = best_of(islands)
     print(json.dumps(out))
 
 

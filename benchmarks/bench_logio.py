@@ -111,7 +111,7 @@ def main() -> None:
     log = synthetic_log(n, np.random.default_rng(0))
     with tempfile.TemporaryDirectory(dir=args.dir, prefix="bench-logio-") as tmp:
         plain, packed = os.path.join(tmp, "robot-1.jsonl"), os.path.join(tmp, "robot-1.jsonl.gz")
-        rows = []
+        rows: list[tuple[str, float, float | None, int | None]] = []
 
         dt, _ = timed(lambda: logio.write_log(plain, log), k)
         rows.append(("write_log .jsonl", dt, None, os.path.getsize(plain)))
@@ -142,7 +142,7 @@ def main() -> None:
 
 def array_mib(log: RobotLog) -> float:
     names = [f for f in RobotLog.__slots__ if f not in ("header", "source")]
-    return sum(getattr(log, f).nbytes for f in names) / 2**20
+    return sum(int(getattr(log, f).nbytes) for f in names) / 2**20
 
 
 if __name__ == "__main__":

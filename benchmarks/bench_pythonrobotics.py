@@ -53,9 +53,10 @@ import sys
 import time
 import types
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -79,7 +80,24 @@ P = 100
 # ---------------------------------------------------------------------- its module
 
 
-def load_pythonrobotics(path: Path) -> types.ModuleType:
+class PythonRobotics(Protocol):
+    """The names of its ``fast_slam2.py`` that the benchmark reads, wraps or sets."""
+
+    DT: float
+    N_PARTICLE: int
+    OFFSET_YAWRATE_NOISE: float
+    Rsim: Any  # np.matrix or ndarray, 2 x 2
+    Qsim: Any
+    show_animation: bool
+    math: types.ModuleType | types.SimpleNamespace
+    observation: Callable[..., Any]
+    fast_slam2: Callable[..., Any]
+    calc_final_state: Callable[..., Any]
+
+    def main(self) -> None: ...
+
+
+def load_pythonrobotics(path: Path) -> PythonRobotics:
     """Import the external ``fast_slam2.py`` with its animation off."""
     os.environ.setdefault("MPLBACKEND", "Agg")
     spec = importlib.util.spec_from_file_location("pythonrobotics_fast_slam2", path)
@@ -87,19 +105,22 @@ def load_pythonrobotics(path: Path) -> types.ModuleType:
         raise ImportError(f"{path}: not an importable Python file")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    for name in ("main", "observation", "fast_slam2", "calc_final_state", "DT", "Rsim", "Qsim"):
+    read = ("main", "observation", "fast_slam2", "calc_final_state", "DT", "Rsim", "Qsim")
+    for name in (*read, "N_PARTICLE", "OFFSET_YAWRATE_NOISE"):
         if not hasattr(mod, name):
             raise ImportError(f"{path}: no {name!r}; not PythonRobotics' FastSLAM 2.0 example")
-    mod.show_animation = False
+    its = cast(PythonRobotics, mod)  # it has the names read (checked); the two set follow
+    its.show_animation = False
     # numpy 2 bridges (see the module docstring); neither changes what it computes
     shim = types.SimpleNamespace(
         **{k: getattr(math, k) for k in dir(math) if not k.startswith("_")}
     )
     shim.exp = lambda x: math.exp(np.asarray(x).item())
-    mod.math = shim
+    its.math = shim
     if not hasattr(np.linalg, "linalg"):
-        np.linalg.linalg = types.SimpleNamespace(LinAlgError=np.linalg.LinAlgError)  # type: ignore[attr-defined]
-    return mod
+        # through vars(): the name is not numpy 2's, so its stubs rightly lack it
+        vars(np.linalg)["linalg"] = types.SimpleNamespace(LinAlgError=np.linalg.LinAlgError)
+    return its
 
 
 @dataclass
@@ -137,7 +158,7 @@ def _col(m: Any) -> np.ndarray:
     return np.asarray(m, dtype=np.float64).reshape(-1).copy()
 
 
-def run_pythonrobotics(mod: types.ModuleType, seed: int) -> Recording:
+def run_pythonrobotics(mod: PythonRobotics, seed: int) -> Recording:
     """Run its ``main()`` once from ``np.random.seed(seed)`` and record it."""
     rec = Recording()
     orig_obs, orig_fs2, orig_final = mod.observation, mod.fast_slam2, mod.calc_final_state
@@ -192,17 +213,17 @@ def its_landmarks(rec: Recording) -> np.ndarray:
     w = np.array([p.w for p in rec.particles], dtype=np.float64)
     w = w / w.sum()
     lms = np.stack([np.asarray(p.lm, dtype=np.float64) for p in rec.particles])
-    return np.einsum("p,pld->ld", w, lms)
+    return np.asarray(np.einsum("p,pld->ld", w, lms), dtype=np.float64)
 
 
 # ---------------------------------------------------------------------- the same data, ours
 
 
-def to_robot_log(mod: types.ModuleType, rec: Recording, seed: int) -> RobotLog:
+def to_robot_log(mod: PythonRobotics, rec: Recording, seed: int) -> RobotLog:
     """The recorded inputs of its filter as a ccslam log (see the module docstring)."""
     dt = float(mod.DT)
     n = len(rec.u)
-    t = dt * np.arange(n + 1)
+    t = dt * np.arange(n + 1, dtype=np.float64)
     u = np.array(rec.u)
     counts = np.array([z.shape[0] for z in rec.z])
     zs = np.concatenate(rec.z) if n else np.zeros((0, 3))
@@ -229,7 +250,7 @@ def to_robot_log(mod: types.ModuleType, rec: Recording, seed: int) -> RobotLog:
     )
 
 
-def to_truth(mod: types.ModuleType, rec: Recording) -> Truth:
+def to_truth(mod: PythonRobotics, rec: Recording) -> Truth:
     truth = np.array(rec.truth)
     t = float(mod.DT) * np.arange(truth.shape[0])
     return Truth(
@@ -239,7 +260,7 @@ def to_truth(mod: types.ModuleType, rec: Recording) -> Truth:
     )
 
 
-def noise_check(mod: types.ModuleType, rec: Recording) -> dict[str, float]:
+def noise_check(mod: PythonRobotics, rec: Recording) -> dict[str, float]:
     """Empirical noise of the recording: what its simulation actually added."""
     du = np.array(rec.u) - np.array(rec.u_true)
     truth = np.array(rec.truth)
@@ -260,7 +281,7 @@ def noise_check(mod: types.ModuleType, rec: Recording) -> dict[str, float]:
     }
 
 
-def arc_vs_euler(mod: types.ModuleType, rec: Recording) -> tuple[float, float]:
+def arc_vs_euler(mod: PythonRobotics, rec: Recording) -> tuple[float, float]:
     """RMS and max position gap between our arc and its Euler truth on the noise-free input."""
     truth = np.array(rec.truth)
     pose = truth[0].copy()
@@ -298,7 +319,7 @@ class Row:
     noise: dict[str, float]
 
 
-def compare(mod: types.ModuleType, seed: int, repeat: int) -> Row:
+def compare(mod: PythonRobotics, seed: int, repeat: int) -> Row:
     rec = run_pythonrobotics(mod, seed)
     n = len(rec.u)
     n_obs = sum(z.shape[0] for z in rec.z)
@@ -352,7 +373,7 @@ def compare(mod: types.ModuleType, seed: int, repeat: int) -> Row:
     )
 
 
-def report(mod: types.ModuleType, rows: list[Row]) -> None:
+def report(mod: PythonRobotics, rows: list[Row]) -> None:
     r0 = rows[0]
     print(
         f"its scene: {r0.landmarks_seen} landmarks seen, {r0.steps} steps of {mod.DT} s, "

@@ -196,7 +196,9 @@ def start_from_run(problem: FactorProblem, keys: Keys, gmap: GlobalMap) -> gtsam
     return _values(problem, keys, poses, lms)
 
 
-def optimise(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values) -> tuple[Any, dict]:
+def optimise(
+    graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
+) -> tuple[Any, dict[str, Any]]:
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(MAX_ITERATIONS)
     params.setRelativeErrorTol(1e-9)
@@ -336,7 +338,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def solve(problem: FactorProblem, args: argparse.Namespace, truth: Truth | None) -> dict:
+def solve(problem: FactorProblem, args: argparse.Namespace, truth: Truth | None) -> dict[str, Any]:
     """Build, optimise from every start, keep the lowest cost, take the marginals."""
     keys = make_keys(problem)
     t0 = time.perf_counter()
