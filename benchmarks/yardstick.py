@@ -12,8 +12,9 @@ right-perturbed tangent by :func:`ccslam.factors.cov_in_end_frame`), landmark ob
 as ``BearingRangeFactor2D`` and robot sightings as pose-to-pose ``BearingRangeFactorPose2``,
 and the master's (lowest id's) first pose fixed at the origin by a prior of 1e-6 m / rad.
 Robots that no shared landmark or sighting ties to the master are left out (and said so).
-``--robust`` puts a Huber kernel (k = 1.345 whitened units) on the measurement factors
-(for real data). Levenberg-Marquardt runs from each start: the truth, when it has robot
+``--robust`` puts a Huber kernel on the measurement factors (for real data), with
+ccslam's own refinement's ``k`` (:data:`ccslam.refine.HUBER_K`, 3.03 whitened units), so
+that both solve one problem. Levenberg-Marquardt runs from each start: the truth, when it has robot
 poses (so it finds the optimum nearest the truth), and the output of each ``--ccslam-run``
 (its ``global_map.json``: landmarks and global-frame trajectories; a run with an
 unaligned robot cannot start one; a ``--score-run`` is scored, not started from), each
@@ -56,8 +57,8 @@ from ccslam.metrics import (
 )
 from ccslam.outputs import write_bytes
 from ccslam.records import GlobalMap, Placement, Truth
+from ccslam.refine import HUBER_K
 
-HUBER_K = 1.345
 FIX_SIGMA = 1e-6
 MAX_ITERATIONS = 500
 TIE = 1e-9  # relative cost difference below which two starts reached the same optimum
@@ -174,7 +175,7 @@ def _values(
             i = int(np.flatnonzero(lm.sig == sig)[0])
             at = poses[int(lm.robot[i])][int(lm.keyframe[i])]
             xy = point_from_range_bearing(at, lm.range[i], lm.bearing[i])
-        values.insert(keys.landmark(int(sig)), gtsam.Point2(*xy))
+        values.insert(keys.landmark(int(sig)), np.asarray(xy, dtype=np.float64))  # a Point2
     return values
 
 
@@ -279,13 +280,16 @@ def load_truth(args: argparse.Namespace) -> tuple[Truth | None, str]:
     return read_truth(path), str(path)
 
 
-def run_info(run: Path) -> tuple[float | None, int | None]:
-    """A run's time (its two jobs, wall seconds) and seed, from its ``run.json``."""
+def run_info(run: Path) -> tuple[float | None, str]:
+    """A run's time (its two jobs, wall seconds) and its label (seed, refinement), from
+    its ``run.json``."""
     info = run / "run.json"
     if not info.exists():
-        return None, None
+        return None, run.name
     doc = json.loads(info.read_text())
-    return float(sum(j["seconds"] for j in doc["jobs"])), int(doc["parameters"]["seed"])
+    par = doc["parameters"]
+    label = f"seed {par['seed']} refine {par.get('refine', 'none')}"
+    return float(sum(j["seconds"] for j in doc["jobs"])), label
 
 
 def jsonable(x: Any) -> Any:
@@ -419,9 +423,9 @@ def main(argv: list[str]) -> int:
         print(table_row("GTSAM batch optimum", score, solved["gtsam_seconds"]))
         for run in [*args.ccslam_run, *args.score_run]:
             s = score_global_map(read_global_map(Path(run) / "global_map.json"), truth)
-            seconds, seed = run_info(Path(run))
-            rows[f"ccslam {run}"] = {"score": s, "seconds": seconds, "seed": seed}
-            print(table_row(f"ccslam seed {seed}", s, seconds))
+            seconds, label = run_info(Path(run))
+            rows[f"ccslam {run}"] = {"score": s, "seconds": seconds, "run": label}
+            print(table_row(f"ccslam {label}", s, seconds))
     document = {
         "command": shlex.join([".venv/bin/python", "benchmarks/yardstick.py", *argv]),
         "truth": truth_note,

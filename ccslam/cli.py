@@ -152,6 +152,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             tasks_per_robot=args.tasks_per_robot,
             seed=args.seed,
             overlap_threshold=args.overlap_threshold,
+            refine=args.refine,
             conf_paths=tuple(args.conf or ()),
         )
         result = run_pipeline(cfg, work)
@@ -380,6 +381,21 @@ def _add_run(sub: Any) -> None:
         default=defaults.OVERLAP_THRESHOLD,
         metavar="N",
         help=f"shared landmarks above which RANSAC aligns (default: {defaults.OVERLAP_THRESHOLD})",
+    )
+    p.add_argument(
+        "--refine",
+        choices=defaults.REFINE_MODES,
+        default=defaults.REFINE,
+        help="least-squares refinement: 'joint' smooths each local map over its log and then "
+        "the merged map over every log; 'local' only the first; 'none' the paper's pipeline "
+        f"as printed (default: {defaults.REFINE})",
+    )
+    p.add_argument(
+        "--no-refine",
+        dest="refine",
+        action="store_const",
+        const="none",
+        help="the same as --refine none",
     )
     p.add_argument(
         "--scenario",

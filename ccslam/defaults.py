@@ -16,5 +16,10 @@ TASKS_PER_ROBOT = 100
 SEED = 0
 #: shared landmarks above which a follower is aligned by RANSAC (the paper's ``th_r``).
 OVERLAP_THRESHOLD = 10
+#: the least-squares refinements a run applies (:data:`REFINE_MODES`): ``"joint"`` smooths
+#: each local map over its robot's log (job 1) and refines the merged map over every log
+#: (job 2); ``"local"`` only the first; ``"none"`` neither (the paper's pipeline as printed).
+REFINE = "joint"
+REFINE_MODES = ("joint", "local", "none")
 #: the built-in scenario ``ccslam run`` simulates when it is given no logs.
 SCENARIO = "small-4robots"

@@ -35,6 +35,7 @@ from ccslam.logio import read_log, read_log_stream
 from ccslam.mapio import (
     candidate_from_dict,
     global_map_from_dict,
+    refine_summary_to_dict,
     write_global_map,
     write_local_map,
 )
@@ -60,6 +61,7 @@ class RunConfig:
     tasks_per_robot: int = defaults.TASKS_PER_ROBOT
     seed: int = defaults.SEED
     overlap_threshold: int = defaults.OVERLAP_THRESHOLD
+    refine: str = defaults.REFINE
     conf_paths: tuple[str, ...] = ()
     hadoop_tmp_dir: str | None = None
     extra_args: tuple[str, ...] = ()
@@ -311,7 +313,10 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     manifest, job2_input = workdir / "manifest.txt", workdir / "job2-input.txt"
     write_bytes(manifest, ("\n".join(lines) + "\n").encode())
     write_bytes(job2_input, ("\n".join(job2_lines(robots, master)) + "\n").encode())
+    if cfg.refine not in defaults.REFINE_MODES:
+        raise PipelineError(f"--refine must be one of {defaults.REFINE_MODES}, got {cfg.refine!r}")
     base = [*_runner_args(cfg, build_library_zip(workdir)), "--seed", str(cfg.seed)]
+    base += ["--refine", cfg.refine]
     return _Plan(tuple(logs), master, manifest, job2_input, len(lines), tuple(base))
 
 
@@ -363,6 +368,8 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         out1 = runner1.get_output_dir()
         parts = sorted(p for p in runner1.fs.ls(out1) if os.path.basename(p).startswith("part-"))
         side = [a for p in parts for a in ("--local-maps", p)]
+        if cfg.refine == "joint":  # the logs again, for the joint refinement
+            side += files + [a for lg in plan.logs for a in ("--log", lg.task_name)]
         options = ["--master", str(plan.master), "--overlap-threshold", str(cfg.overlap_threshold)]
         job2 = GlobalMapJob([*plan.base, *options, *side, str(plan.job2_input)])
         log.info("job 2/2 global map: %d followers to align to master robot %d", n - 1, plan.master)
@@ -394,6 +401,28 @@ def versions() -> dict[str, str]:
     }
 
 
+def refinement_info(result: RunResult) -> dict[str, Any]:
+    """``run.json``'s ``refinement``: what each least-squares refinement did, and its time.
+
+    ``local``: robot id to its local map's smoothing (``null`` when not run); ``joint``:
+    the merged map's refinement; ``*_seconds``: the solvers' time summed over reducers.
+    """
+    counters = [c for job in result.jobs for c in job.counters]
+    return {
+        "local": {
+            str(r): None if m.refine is None else refine_summary_to_dict(m.refine)
+            for r, m in sorted(result.local_maps.items())
+        },
+        "local_seconds": _counter(counters, "ccslam", "smoothing ms") / 1000.0,
+        "joint": (
+            None
+            if result.global_map.refine is None
+            else refine_summary_to_dict(result.global_map.refine)
+        ),
+        "joint_seconds": _counter(counters, "ccslam", "joint refinement ms") / 1000.0,
+    }
+
+
 def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict[str, Any]:
     """``run.json``: parameters, runner, per-job figures, versions."""
     return {
@@ -407,8 +436,10 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
             "tasks_per_robot": cfg.tasks_per_robot,
             "seed": cfg.seed,
             "overlap_threshold": cfg.overlap_threshold,
+            "refine": cfg.refine,
         },
         "runner": cfg.runner,
+        "refinement": refinement_info(result),
         "jobs": [
             {
                 "name": j.name,

@@ -1,7 +1,9 @@
 """Job 2: the global map. Input: one line per follower (``{"robot": 3}``); every robot's
 local map reaches every task once, as side files (``--local-maps``: job 1's output).
 Each map task aligns its follower against the other robots' maps and emits only those
-alignments; one reducer places every robot and merges the maps.
+alignments; one reducer places every robot, merges the maps and (``--refine joint``, the
+default) refines the merged map over every robot's log (:mod:`ccslam.joint`), the logs
+reaching it as files shipped beside the task (``--log NAME``, their names there).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from mrjob.job import MRJob
 from mrjob.protocol import RawValueProtocol, StandardJSONProtocol
 
 from ccslam import defaults
+from ccslam.joint import refine_global_map
+from ccslam.logio import read_log
 from ccslam.mapio import (
     candidate_from_dict,
     global_map_to_dict,
@@ -44,6 +48,13 @@ class GlobalMapJob(MRJob):
         self.add_passthru_arg("--master", type=int, required=True)
         self.add_passthru_arg("--overlap-threshold", type=int, default=defaults.OVERLAP_THRESHOLD)
         self.add_passthru_arg("--seed", type=int, default=defaults.SEED)
+        self.add_passthru_arg("--refine", choices=defaults.REFINE_MODES, default=defaults.REFINE)
+        self.add_passthru_arg(
+            "--log",
+            action="append",
+            default=[],
+            help="a robot's log, by its name in the task's folder (shipped with --files)",
+        )
         self.add_file_arg(
             "--local-maps",
             action="append",
@@ -85,6 +96,12 @@ class GlobalMapJob(MRJob):
     def reducer(self, key: str, parts: Iterable[Wire]) -> Iterator[tuple[str, Any]]:
         pairs = [pair_alignment_from_dict(p) for part in parts for p in part["pairs"]]
         global_map = merge_global(self._maps, pairs, master=self.options.master)
+        if self.options.refine == "joint":
+            logs = {lg.robot: lg for lg in (read_log(name) for name in self.options.log)}
+            global_map, seconds = refine_global_map(global_map, logs)
+            self.increment_counter("ccslam", "joint refinement ms", round(1000 * seconds))
+            if global_map.refine is not None and not global_map.refine.applied:
+                self.increment_counter("ccslam", "global map not refined", 1)
         self.increment_counter("ccslam", "landmarks merged", len(global_map.sig))
         self.increment_counter("ccslam", "conflicts", global_map.conflicts)
         yield key, global_map_to_dict(global_map)

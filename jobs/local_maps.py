@@ -2,7 +2,7 @@
 islands of all its lines as vectorised batches (``mapper_final``) and emits, per robot,
 the best of them (what a combiner would do, so the job has none: on the local runner it
 would be one more process per task); one reducer per robot keeps the local map with the
-highest weight and smooths it by least squares over its robot's log
+highest weight and (unless ``--refine none``) smooths it by least squares over its robot's log
 (:mod:`ccslam.smoothing`). On Hadoop a map task holds one line; mrjob's inline and local runners
 hand a task a share of the manifest.
 
@@ -57,6 +57,7 @@ class LocalMapsJob(MRJob):
     def configure_args(self) -> None:
         super().configure_args()
         self.add_passthru_arg("--seed", type=int, default=defaults.SEED)
+        self.add_passthru_arg("--refine", choices=defaults.REFINE_MODES, default=defaults.REFINE)
 
     def mapper_init(self) -> None:
         self._logs: dict[str, RobotLog] = {}
@@ -99,6 +100,11 @@ class LocalMapsJob(MRJob):
 
     def reducer(self, robot: int, candidates: Iterable[Wire]) -> Iterator[tuple[int, Wire]]:
         best = best_candidate(candidate_from_dict(c, f"robot {robot}") for c in candidates)
+        if self.options.refine == "none":
+            self.increment_counter("ccslam", "local maps", 1)
+            self.increment_counter("ccslam", "landmarks", len(best.local_map.sig))
+            yield robot, candidate_to_dict(best)
+            return
         smoothed, seconds = smooth_local_map(best.local_map, read_log(best.log))
         self.increment_counter("ccslam", "smoothing ms", round(1000 * seconds))
         if smoothed.refine is not None and not smoothed.refine.applied:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 from pathlib import Path
 
 import pytest
 
+from ccslam import defaults
 from ccslam.driver import RunConfig, run_pipeline, write_outputs
 from ccslam.logio import read_log
 from ccslam.mapio import local_map_to_dict, write_local_map
@@ -17,7 +19,9 @@ ROBOTS = (1, 2, 3, 4)
 MAP_NAMES = ["global_map.json", *(f"local_maps/robot-{r}.json" for r in ROBOTS)]
 
 
-def _run(logs: Path, out: Path, runner: str, tasks: int, *extra: str) -> int:
+def _run(
+    logs: Path, out: Path, runner: str, tasks: int, *extra: str, refine: str = defaults.REFINE
+) -> int:
     """``ccslam run`` through the driver; returns how many map tasks ran manifest lines."""
     cfg = RunConfig(
         logs=(str(logs),),
@@ -25,6 +29,7 @@ def _run(logs: Path, out: Path, runner: str, tasks: int, *extra: str) -> int:
         particles=4,
         tasks_per_robot=tasks,
         seed=3,
+        refine=refine,
         extra_args=extra,
     )
     with tempfile.TemporaryDirectory() as work:
@@ -87,3 +92,22 @@ def test_a_local_map_says_nothing_of_its_task(small_logs: Path) -> None:
         "particles",
         "gated",
     }
+
+
+def test_refine_modes_say_what_they_did(small_logs: Path, tmp_path: Path) -> None:
+    docs = {}
+    for mode in defaults.REFINE_MODES:
+        _run(small_logs, tmp_path / mode, "inline", 1, refine=mode)
+        local = json.loads((tmp_path / mode / "local_maps" / "robot-2.json").read_text())
+        merged = json.loads((tmp_path / mode / "global_map.json").read_text())
+        run = json.loads((tmp_path / mode / "run.json").read_text())
+        assert run["parameters"]["refine"] == mode
+        assert run["refinement"]["local"]["2"] == local.get("refine")
+        assert run["refinement"]["joint"] == merged.get("refine")
+        docs[mode] = (local.get("refine"), merged.get("refine"))
+    assert docs["none"] == (None, None)
+    assert docs["local"][0]["applied"]
+    assert docs["local"][1] is None
+    assert docs["joint"][0] == docs["local"][0]
+    assert docs["joint"][1]["applied"]
+    assert docs["joint"][1]["robots"] == [1, 2, 3, 4]

@@ -139,6 +139,29 @@ def test_a_gross_outlier_is_downweighted_and_pulls_little() -> None:
     assert moved_robust < 0.2 * moved_plain
 
 
+def test_a_wrong_robot_sighting_does_not_drag_a_placement() -> None:
+    sim = _sim(noise=True)
+    problem = build_problem(sim.logs)
+    robots = list(problem.linked_robots())
+    start = _truth_start(sim, problem, robots)
+    clean = refine(problem, robots, start, anchor=problem.master)
+    sg = problem.sightings
+    k = int(np.flatnonzero(sg.other != problem.master)[0])
+    seen = int(sg.other[k])
+    bad_range = sg.range.copy()
+    bad_range[k] += 5.0  # a robot mistaken for another 5 m behind it
+    broken = dataclasses.replace(problem, sightings=dataclasses.replace(sg, range=bad_range))
+    robust = refine(broken, robots, start, anchor=problem.master)
+    plain = refine(broken, robots, start, anchor=problem.master, robust=False)
+    assert robust.downweighted > clean.downweighted
+
+    def moved(res: RefineResult) -> float:
+        return float(np.hypot(*(res.poses[seen][0, :2] - clean.poses[seen][0, :2])))
+
+    assert moved(plain) > 0.01
+    assert moved(robust) < 0.2 * moved(plain)
+
+
 def test_a_robot_without_a_chain_or_a_start_is_refused() -> None:
     sim = _sim(noise=True)
     problem = build_problem(sim.logs)
