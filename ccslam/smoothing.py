@@ -10,6 +10,15 @@ at the origin of its own frame), started from the chosen particle's path and map
 smoothed map is the robot's frame as the whole log has it, with marginal covariances that
 include the path's uncertainty.
 
+The particle's path is a good start on clean data, but not always on real data: on MRCLAM
+Dataset 7 (robot 3, 3541 keyframes) Levenberg-Marquardt from it ended in a local minimum
+of cost 157541, a path with 27 heading jumps of over 0.5 rad between keyframes, where a
+start from the truth reaches 5113. A minimum that far from the noise model shows in the
+a-posteriori variance factor (12.8 there; 0.57 at the better minimum), so when it exceeds
+:data:`SECOND_START_S0` the problem is solved again from dead reckoning (the odometry
+composed from the same first pose; landmarks from their first sightings), which on that
+robot reaches the truth's minimum (5112.96, 237 iterations), and the lower cost is kept.
+
 A smoothing that cannot run (no unknowns), fails (a singular system) or does not converge
 leaves the chosen particle's map as it was, and says why in ``LocalMap.refine``.
 """
@@ -22,7 +31,7 @@ import numpy as np
 
 from ccslam.arrays import FloatArray
 from ccslam.errors import FactorError, RefineError
-from ccslam.factors import build_problem
+from ccslam.factors import FactorProblem, build_problem, compose_chain
 from ccslam.metrics import interpolate_poses
 from ccslam.records import LocalMap, RefineSummary, RobotLog, RobotSightings
 from ccslam.refine import RefineResult, refine
@@ -47,6 +56,12 @@ def summary_of(res: RefineResult, applied: bool, reason: str) -> RefineSummary:
         downweighted=res.downweighted,
         reason=reason,
     )
+
+
+#: the variance factor above which the smoothing is also started from dead reckoning
+SECOND_START_S0 = 2.0
+#: iterations allowed from dead reckoning (a far start: 237 on Dataset 7's robot 3)
+SECOND_START_ITERATIONS = 1000
 
 
 def _skipped(local_map: LocalMap, reason: str) -> LocalMap:
@@ -80,16 +95,32 @@ def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap
     start = {rid: poses_at(local_map.trajectory, chain.t)}
     lms = {int(s): xy for s, xy in zip(local_map.sig.tolist(), local_map.mean, strict=True)}
     try:
-        res = refine(problem, [rid], start, lms, anchor=rid)
+        res, how = refine(problem, [rid], start, lms, anchor=rid), "the chosen path"
+        if res.variance_factor > SECOND_START_S0:
+            res, how = _second_start(problem, rid, start[rid][0], res)
     except RefineError as exc:
         return _skipped(local_map, f"not smoothed: {exc}"), 0.0
     if not res.converged:
         reason = f"not smoothed: no convergence in {res.iterations} iterations"
         return dataclasses.replace(local_map, refine=summary_of(res, False, reason)), res.seconds
-    return _smoothed(local_map, res), res.seconds
+    return _smoothed(local_map, res, how), res.seconds
 
 
-def _smoothed(local_map: LocalMap, res: RefineResult) -> LocalMap:
+def _second_start(
+    problem: FactorProblem, rid: int, first: FloatArray, res: RefineResult
+) -> tuple[RefineResult, str]:
+    """The solution from dead reckoning if it converged to a lower cost, else ``res``
+    (its time includes both solves); and which start it came from, in words."""
+    chain = problem.chains[rid]
+    start = {rid: compose_chain(chain.delta, first)}
+    other = refine(problem, [rid], start, anchor=rid, max_iterations=SECOND_START_ITERATIONS)
+    seconds = res.seconds + other.seconds
+    if other.converged and other.cost_after < res.cost_after:
+        return dataclasses.replace(other, seconds=seconds), "dead reckoning (lower cost)"
+    return dataclasses.replace(res, seconds=seconds), "the chosen path (dead reckoning: higher)"
+
+
+def _smoothed(local_map: LocalMap, res: RefineResult, how: str) -> LocalMap:
     rid = local_map.robot
     t, poses = res.times[rid], res.poses[rid]
     if not np.array_equal(res.sig, local_map.sig):
@@ -102,5 +133,7 @@ def _smoothed(local_map: LocalMap, res: RefineResult) -> LocalMap:
         cov=res.landmark_cov,
         trajectory=np.column_stack([t, poses]),
         sightings=RobotSightings(s.t, s.other, s.range, s.bearing, poses[at].reshape(-1, 3)),
-        refine=summary_of(res, True, "smoothed: its robot's least squares, first pose fixed"),
+        refine=summary_of(
+            res, True, f"smoothed: its robot's least squares, first pose fixed, from {how}"
+        ),
     )

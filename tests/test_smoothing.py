@@ -9,14 +9,16 @@ from functools import cache
 import numpy as np
 import pytest
 
-from ccslam.factors import preintegrate
+from ccslam.arrays import FloatArray
+from ccslam.factors import build_problem, preintegrate
 from ccslam.fastslam2 import run_island
 from ccslam.geometry import wrap_angle
 from ccslam.metrics import landmarks_in_local_frame, nees, rigid_fit
 from ccslam.records import LocalMap, RobotLog
+from ccslam.refine import refine
 from ccslam.scenario import load_scenario, with_overrides
 from ccslam.sim import Simulation, simulate
-from ccslam.smoothing import smooth_local_map
+from ccslam.smoothing import SECOND_START_S0, poses_at, smooth_local_map
 
 SEEDS = tuple(range(10))
 
@@ -108,3 +110,32 @@ def test_a_log_that_cannot_be_smoothed_keeps_the_chosen_map() -> None:
     assert "single keyframe" in kept.refine.reason
     assert seconds == 0.0
     assert np.array_equal(kept.trajectory, chosen.trajectory)
+
+
+def test_a_start_in_a_false_minimum_is_solved_again_from_dead_reckoning() -> None:
+    """A chosen path whose heading is flipped over a stretch (a particle gone wrong) ends
+    in a minimum far from the noise model; dead reckoning, the second start, finds the
+    minimum the good path finds."""
+    sim = _sim(0)
+    log = sim.logs[0]
+    chosen = run_island(log, 1, np.random.default_rng(0))
+    good, _ = smooth_local_map(chosen, log)
+    traj = chosen.trajectory.copy()
+    half = traj.shape[0] // 2
+    traj[half:, 1:3] = traj[half, 1:3] - (traj[half:, 1:3] - traj[half, 1:3])  # turned by pi
+    traj[half:, 3] = wrap_angle(traj[half:, 3] + np.pi)
+    bad = dataclasses.replace(chosen, trajectory=traj)
+    first = refine(build_problem([log]), [log.robot], {log.robot: poses_at(traj, _keys(log))},
+                   anchor=log.robot)  # fmt: skip
+    assert first.variance_factor > SECOND_START_S0
+    fixed, _ = smooth_local_map(bad, log)
+    assert fixed.refine is not None
+    assert good.refine is not None
+    assert fixed.refine.applied
+    assert "from dead reckoning (lower cost)" in fixed.refine.reason
+    assert fixed.refine.cost_after == pytest.approx(good.refine.cost_after, rel=1e-6)
+    assert fixed.refine.cost_after < first.cost_after
+
+
+def _keys(log: RobotLog) -> FloatArray:
+    return build_problem([log]).chains[log.robot].t
