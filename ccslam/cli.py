@@ -223,18 +223,25 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from ccslam.mapio import read_global_map, read_truth
-    from ccslam.plot import plot_global_map
+    from ccslam.errors import MapFormatError
+    from ccslam.mapio import read_global_map, read_local_map, read_truth
+    from ccslam.plot import plot_run
 
     run_dir = Path(args.dir)
     global_map = read_global_map(run_dir / "global_map.json")
     truth_path = Path(args.truth) if args.truth else run_dir / "truth.json"
     truth = read_truth(truth_path) if truth_path.exists() else None
+    local_maps = {m.robot: m for m in map(read_local_map, run_dir.glob("local_maps/robot-*.json"))}
+    if args.local_maps and not local_maps:
+        raise MapFormatError(f"{run_dir}/local_maps: no robot-<id>.json to draw (--local-maps)")
     png = Path(args.out) if args.out else run_dir / "global_map.png"
-    plot_global_map(global_map, png, truth=truth)
+    figures = plot_run(
+        global_map, png, truth=truth, local_maps=local_maps, draw_local_maps=args.local_maps
+    )
     if png.resolve().parent == run_dir.resolve():
-        add_to_marker(run_dir, [png.name])
-    print(f"{png}: global map{' with truth' if truth is not None else ''}")
+        add_to_marker(run_dir, [f.path.name for f in figures])
+    for f in figures:
+        print(f"{f.path}: {f.what}")
     return 0
 
 
@@ -321,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
     p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
     p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
+    p.add_argument(
+        "--local-maps", action="store_true", help="also draw DIR/local_maps to PNG-local-maps.png"
+    )
     p.set_defaults(func=_cmd_plot)
 
     _add_import_mrclam(sub)
