@@ -196,7 +196,9 @@ def plot_placement_errors(
     plt = _pyplot()
     robots = sorted(global_map.placements)
     colours = layers.robot_colours(robots)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.8), dpi=100)
+    # one panel a row, so that each robot's label has room under its bar
+    width = max(8.0, 1.8 * len(robots) + 2.0)
+    fig, axes = plt.subplots(3, 1, figsize=(width, 10), dpi=100, sharex=True)
     panels = (
         ("translation error of the placement [m]", "translation_error", 1.0),
         ("rotation error of the placement [deg]", "rotation_error", math.degrees(1.0)),
@@ -270,7 +272,8 @@ def plot_local_maps(
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=9)
     fig.suptitle("local maps, each in its robot's frame (2-sigma ellipses at true scale)")
-    fig.tight_layout(rect=(0.0, 1.0 / fig.get_figheight(), 1.0, 1.0))  # an inch for the legend
+    height = fig.get_figheight()
+    fig.tight_layout(rect=(0.0, 1.0 / height, 1.0, 1.0 - 0.4 / height))  # the legend, the title
     _save(fig, path)
 
 

@@ -75,7 +75,8 @@ def method_label(global_map: GlobalMap, robot: int, *, short: bool = False) -> s
         how = "RANSAC on" if p.method == "ransac" else f"{p.method} with"
         text = f"robot {robot}, {how} robot {p.via}, overlap {p.overlap}"
     if len(p.path) > 2:
-        text += f"{sep}path {' -> '.join(str(r) for r in p.path)}"
+        # on a line of its own: a long label would push the legend off the figure
+        text += f"\n{'' if short else '  '}path {' -> '.join(str(r) for r in p.path)}"
     return text
 
 
@@ -302,7 +303,14 @@ def show_zoom(ax: Any, inset: Any, window: tuple[float, float, float, float]) ->
     inset.grid(True, lw=0.3)
     inset.set_title("zoomed in: 2-sigma ellipses at true scale", fontsize=9)
     ax.indicate_inset((x0, y0, x1 - x0, y1 - y0), edgecolor="0.2", lw=1.0)
-    ax.annotate("zoom", (x0, y1), xytext=(2, 3), textcoords="offset points", fontsize=8)
+    ax.annotate(
+        "zoom",
+        (x0, y1),
+        xytext=(2, 3),
+        textcoords="offset points",
+        fontsize=8,
+        annotation_clip=False,
+    )
 
 
 def legend(ax: Any, fig: Any, *, zoom: bool) -> None:

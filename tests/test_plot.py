@@ -125,7 +125,7 @@ def test_with_truth_the_global_map_and_the_placement_errors_are_drawn(
     figures = plot_run(g, png, truth=truth, local_maps=local_maps)
     assert [f.path for f in figures] == [png, tmp_path / "map-placement-errors.png"]
     _assert_picture(png, (1200, 800))
-    _assert_picture(tmp_path / "map-placement-errors.png", (1000, 400))
+    _assert_picture(tmp_path / "map-placement-errors.png", (700, 900))
     assert not (tmp_path / "map-local-maps.png").exists()
 
 
@@ -169,6 +169,12 @@ def test_the_labels_say_which_method_placed_which_robot(
     assert plotlayers.method_label(g, 1) == "robot 1, master"
     assert plotlayers.method_label(g, 2) == "robot 2, RANSAC on robot 1, overlap 20"
     assert plotlayers.method_label(g, 3) == "robot 3, unaligned"
+    assert plotlayers.method_label(g, 2, short=True) == "robot 2\nransac to 1\noverlap 20"
+    via = Placement(3, "rendezvous", np.zeros(3), np.eye(3), 4, via=2, path=(3, 2, 1))
+    chained = replace(g, placements={**g.placements, 3: via})
+    assert plotlayers.method_label(chained, 3) == (
+        "robot 3, rendezvous with robot 2, overlap 4\n  path 3 -> 2 -> 1"
+    )
 
 
 def test_ellipses_are_two_sigma_contours_in_data_units() -> None:
