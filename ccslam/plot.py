@@ -313,5 +313,6 @@ def plot_run(
     if draw_local_maps and local_maps:
         local = png.with_name(f"{png.stem}-local-maps.png")
         plot_local_maps(local_maps, local, truth=truth)
-        out.append(Figure(local, f"{len(local_maps)} local maps"))
+        n = len(local_maps)
+        out.append(Figure(local, f"{n} local map{'' if n == 1 else 's'}"))
     return out

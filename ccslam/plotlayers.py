@@ -208,10 +208,10 @@ def _sightings(ax: Any, segments: Mapping[int, FloatArray], colours: Mapping[int
 def _paths(ax: Any, global_map: GlobalMap, colours: Mapping[int, str], inset: bool) -> None:
     for rid in sorted(global_map.placements):
         label = method_label(global_map, rid)
-        if rid not in global_map.trajectories:
+        tr = np.asarray(global_map.trajectories.get(rid, np.zeros((0, 4)))).reshape(-1, 4)
+        if tr.shape[0] == 0:  # unaligned, or a log without a pose
             ax.plot([], [], color=colours[rid], ls=":", label=label)
             continue
-        tr = np.asarray(global_map.trajectories[rid]).reshape(-1, 4)
         ax.plot(tr[:, 1], tr[:, 2], color=colours[rid], lw=1.2, label=label, zorder=2)
         ax.plot(tr[0, 1], tr[0, 2], "o", color=colours[rid], ms=6, zorder=6)
         if not inset:
@@ -262,7 +262,7 @@ def draw_local_map(ax: Any, local_map: LocalMap, colour: str, truth: TruthLayer 
     ax.plot(
         tr[:, 1], tr[:, 2], color=colour, lw=1.2, label="estimated path (robot's colour)", zorder=2
     )
-    ax.plot(tr[0, 1], tr[0, 2], "o", color=colour, ms=6, label="estimated start", zorder=6)
+    ax.plot(tr[:1, 1], tr[:1, 2], "o", color=colour, ms=6, label="estimated start", zorder=6)
     _landmarks(ax, lm.mean, lm.cov, [colour] * lm.sig.size, inset=False)
     ax.scatter([], [], s=6, color=colour, label="landmarks with 2-sigma ellipses")
 

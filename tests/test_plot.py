@@ -150,6 +150,25 @@ def test_a_landmarks_only_truth_is_drawn_by_its_fit_without_placement_errors(
     _assert_picture(tmp_path / "map.png", (1200, 800))
 
 
+def test_a_map_without_landmarks_or_poses_is_drawn_without_an_inset(
+    tmp_path: Path, run: tuple[GlobalMap, Truth, dict[int, LocalMap]]
+) -> None:
+    g, _, local_maps = run
+    bare = replace(
+        g,
+        sig=g.sig[:0],
+        mean=g.mean[:0],
+        cov=g.cov[:0],
+        robots=(),
+        trajectories={1: np.zeros((0, 4)), 2: g.trajectories[2]},
+    )
+    assert plotlayers.zoom_window(bare, None) is None
+    no_pose = replace(local_maps[1], trajectory=np.zeros((0, 4)))
+    figures = plot_run(bare, tmp_path / "map.png", local_maps={1: no_pose}, draw_local_maps=True)
+    assert [f.path.name for f in figures] == ["map.png", "map-local-maps.png"]
+    _assert_picture(tmp_path / "map.png", (1200, 800))
+
+
 def test_the_title_gives_the_median_nees_against_the_truth(
     run: tuple[GlobalMap, Truth, dict[int, LocalMap]],
 ) -> None:
@@ -220,8 +239,6 @@ def test_the_inset_window_holds_the_tightest_landmarks_and_their_truth(
         assert y0 < p[1] < y1
     for p in mean[[0, 1, 5]]:
         assert not (x0 < p[0] < x1 and y0 < p[1] < y1)
-    empty = replace(tight, sig=sig[:0], mean=mean[:0], cov=tight.cov[:0], robots=())
-    assert plotlayers.zoom_window(empty, None) is None
 
 
 def test_lines_of_sight_end_where_the_other_robot_was_seen() -> None:
