@@ -201,6 +201,7 @@ def test_ellipses_are_two_sigma_contours_in_data_units() -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.path import Path as MplPath
 
     mean = np.array([[1.0, 2.0], [-3.0, 0.5]])
     rot = np.array([[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]])
@@ -209,8 +210,10 @@ def test_ellipses_are_two_sigma_contours_in_data_units() -> None:
     plotlayers.ellipses(ax, mean, cov, ["k", "k"], 1.0)
     (collection,) = ax.collections
     for path, m, c in zip(collection.get_paths(), mean, cov, strict=True):
-        # points along each Bezier piece of the outline, not its control points
-        pts = np.vstack([b(np.linspace(0.0, 1.0, 7)) for b, _ in path.iter_bezier()])
+        # the outline is cubic Bezier pieces: their end points lie on it, the others not
+        ends = np.flatnonzero(path.codes != MplPath.CLOSEPOLY)[::3]
+        assert ends.size == 9  # the start and 8 pieces
+        pts = np.asarray(path.vertices, dtype=np.float64)[ends]
         d = pts - m
         m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(c), d)
         assert np.allclose(m2, 4.0, rtol=1e-4)
