@@ -2,8 +2,9 @@
 <!-- The jars of a single-node Hadoop (HDFS + YARN + MapReduce + Streaming), nothing else.
      hadoop/cluster runs one Maven call over this pom:
        mvn -f hadoop/pom.xml -Doutdir=<HADOOP_HOME>/share/hadoop/lib dependency:copy-dependencies
-     hadoop/cluster re-assembles whenever this file changes (sha256 stamp). Keep hadoop.version equal
-     to HADOOP_VERSION in docker-compose.hadoop.yml. -->
+     hadoop/cluster re-assembles whenever this file changes (sha256 stamp). The compose cluster's
+     image assembles the same jars by the same command (hadoop/docker/Dockerfile); its tag in
+     docker-compose.hadoop.yml carries hadoop.version (tests/test_hadoop_cluster.py checks). -->
 <project xmlns="http://maven.apache.org/POM/4.0.0">
   <modelVersion>4.0.0</modelVersion>
   <groupId>ccslam.local</groupId>
