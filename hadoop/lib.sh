@@ -12,7 +12,10 @@
 say() { printf '%s: %s\n' "$ME" "$*" >&2; }
 die() { say "error: $*"; exit 1; }
 
+# DAEMONS and HEAP are read by the sourcing scripts.
+# shellcheck disable=SC2034
 DAEMONS=(namenode datanode resourcemanager nodemanager historyserver)
+# shellcheck disable=SC2034
 declare -A HEAP=([namenode]=512m [datanode]=256m [resourcemanager]=512m [nodemanager]=512m
                  [historyserver]=256m)
 
