@@ -196,6 +196,8 @@ def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
 
 
 def _print_run_summary(out: Path, result: RunResult) -> None:
+    from ccslam.pipeline import PAIRS_SKIPPED
+
     g = result.global_map
     for rid, p in sorted(g.placements.items()):
         if p.method == "master":
@@ -216,9 +218,12 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
         f"{g.conflicts} conflicts) -> {out / 'global_map.json'}"
     )
     for job in result.jobs:
+        skipped = (
+            f", {job.counter(*PAIRS_SKIPPED)} pairs skipped" if job.name == "global_map" else ""
+        )
         print(
             f"job {job.name}: {job.seconds:.1f} s, {job.map_tasks} map tasks, "
-            f"{job.reduce_tasks} reduce tasks"
+            f"{job.reduce_tasks} reduce tasks{skipped}"
         )
 
 

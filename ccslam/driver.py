@@ -8,7 +8,7 @@ job 1's output files to job 2 as its input and as side files, and writes
 
 - ``DIR/global_map.json`` and ``DIR/local_maps/robot-<id>.json`` (the format spec),
 - ``DIR/run.json``: parameters, runner, versions, and per job its wall time, task counts
-  and counters,
+  and counters (job 2's also ``pairs_skipped``),
 
 all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything is done.
 """
@@ -39,7 +39,7 @@ from ccslam.mapio import (
     write_local_map,
 )
 from ccslam.outputs import write_bytes
-from ccslam.pipeline import STATUS_DONE, job2_lines, manifest_lines
+from ccslam.pipeline import PAIRS_SKIPPED, STATUS_DONE, job2_lines, manifest_lines
 from ccslam.progress import TaskProgress
 from ccslam.records import GlobalMap, LocalMap
 
@@ -75,6 +75,10 @@ class JobReport:
     reduce_tasks: int
     counters: list[dict[str, dict[str, int]]]
     application_ids: tuple[str, ...] = ()
+
+    def counter(self, group: str, name: str) -> int:
+        """Counter ``group: name`` summed over the job's steps (0 when never incremented)."""
+        return _counter(self.counters, group, name)
 
 
 @dataclass(frozen=True, slots=True)
@@ -417,6 +421,7 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
                 "reduce_tasks": j.reduce_tasks,
                 "counters": j.counters,
                 "application_ids": list(j.application_ids),
+                **({"pairs_skipped": j.counter(*PAIRS_SKIPPED)} if j.name == "global_map" else {}),
             }
             for j in result.jobs
         ],

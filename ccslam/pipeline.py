@@ -20,10 +20,12 @@ no follower)::
     {"robot": 3}
 
 and gets every robot's local map once, as side files (job 1's output). The task of a
-follower aligns it against every other robot's map (:func:`align_robot`): the master's by
-the paper's rule, the others so that a follower that neither overlaps nor meets the master
-can be placed through a third robot. One reducer places every robot and merges
-(:func:`merge_global`).
+follower aligns it (:func:`align_robot`) against the master's map, always, by the paper's
+rule, and against each other robot's map that it can align with, so that a follower that
+neither overlaps nor meets the master can be placed through a third robot. A pair that
+shares no landmark signature and whose robots never saw each other cannot align by
+either method (:func:`skip_reason`); it is not tried, and a record of it with that reason
+stands in its place. One reducer places every robot and merges (:func:`merge_global`).
 
 The run's seed reaches both jobs the same way, as the ``--seed`` option.
 
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccslam.align import align_pair
+from ccslam.align import align_pair, overlap
 from ccslam.errors import PipelineError
 from ccslam.fastslam2 import run_islands
 from ccslam.islands import BATCH_MEMORY_BYTES, IslandStreams
@@ -51,6 +53,8 @@ _MANIFEST_KEYS = ("robot", "task", "particles_per_task", "log")
 
 #: how job 1's task status message for a finished manifest line starts (progress counts it)
 STATUS_DONE = b"done: "
+#: job 2's counter (group, name) of the pairs :func:`align_robot` skipped
+PAIRS_SKIPPED = ("ccslam", "pairs skipped")
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,6 +255,47 @@ def parse_job2_line(line: str) -> int:
     return robot
 
 
+@dataclass(frozen=True, slots=True)
+class RobotAlignments:
+    """Job 2's mapper's result for one follower: the pairs it tried and those it skipped,
+    each in target order (the master's first, then ascending).
+
+    Attributes
+    ----------
+    tried : the pairs :func:`ccslam.align.align_pair` aligned (or failed to align).
+    skipped : a record of each pair not tried: ``method="none"``, no transform, the
+        reason from :func:`skip_reason`.
+    """
+
+    tried: tuple[PairAlignment, ...]
+    skipped: tuple[PairAlignment, ...]
+
+    @property
+    def pairs(self) -> list[PairAlignment]:
+        """Every record, the tried ones first (the reducer's placement sorts them)."""
+        return [*self.tried, *self.skipped]
+
+
+def skip_reason(target: LocalMap, source: LocalMap) -> str | None:
+    """Why the pair cannot align by either method, or ``None`` when it may.
+
+    RANSAC needs shared landmark signatures (:func:`ccslam.ransac.ransac_align`: at least
+    two) and rendezvous needs a sighting of one robot by the other, either way
+    (:func:`ccslam.rendezvous.rendezvous_align`); a pair with neither fails both, so
+    trying it only costs time. A pair with one shared signature is still tried.
+    """
+    if overlap(target, source) > 0:
+        return None
+    saw = np.any(target.sightings.other == source.robot)
+    seen = np.any(source.sightings.other == target.robot)
+    if saw or seen:
+        return None
+    return (
+        f"not tried: robots {target.robot} and {source.robot} share no landmark signature "
+        "and never saw each other, so neither RANSAC nor rendezvous can align them"
+    )
+
+
 def align_robot(
     robot: int,
     maps: Mapping[int, LocalMap],
@@ -258,30 +303,35 @@ def align_robot(
     master: int,
     overlap_threshold: int,
     seed: int,
-) -> list[PairAlignment]:
+    every_pair: bool = False,
+) -> RobotAlignments:
     """Job 2's mapper for ``robot``: its pairwise alignments.
 
-    The follower is aligned (as the source) against every other robot's map (as the
-    target), the master's first. The master aligns nothing: every edge of the graph has a
-    follower as its source, so the master is never one.
+    The follower is aligned (as the source) against the master's map, always (the paper's
+    rule picks the method, and a failure still gives its reason), then against each other
+    robot's map (as the target) in ascending order, unless :func:`skip_reason` says the
+    pair cannot align; ``every_pair`` tries those too (what job 2 did before, for
+    benchmarks and tests). Each pair draws from its own stream, so skipping one changes
+    no other. The master aligns nothing: every edge of the graph has a follower as its
+    source, so the master is never one.
     """
     if master not in maps:
         raise PipelineError(f"master robot {master} has no local map among {sorted(maps)}")
     if robot not in maps:
         raise PipelineError(f"robot {robot} has no local map among {sorted(maps)}")
     if robot == master:
-        return []
-    targets = [master, *sorted(r for r in maps if r not in (robot, master))]
+        return RobotAlignments((), ())
     source = maps[robot]
-    return [
-        align_pair(
-            maps[target],
-            source,
-            task_rng(seed, JOB_GLOBAL_MAP, target, robot),
-            overlap_threshold=overlap_threshold,
-        )
-        for target in targets
-    ]
+    tried: list[PairAlignment] = []
+    skipped: list[PairAlignment] = []
+    for target in [master, *sorted(r for r in maps if r not in (robot, master))]:
+        why = None if every_pair or target == master else skip_reason(maps[target], source)
+        if why is not None:
+            skipped.append(PairAlignment(target, robot, "none", 0, None, None, 0, None, why))
+            continue
+        rng = task_rng(seed, JOB_GLOBAL_MAP, target, robot)
+        tried.append(align_pair(maps[target], source, rng, overlap_threshold=overlap_threshold))
+    return RobotAlignments(tuple(tried), tuple(skipped))
 
 
 def merge_global(

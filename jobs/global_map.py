@@ -1,7 +1,9 @@
 """Job 2: the global map. Input: one line per follower (``{"robot": 3}``); every robot's
 local map reaches every task once, as side files (``--local-maps``: job 1's output).
-Each map task aligns its follower against the other robots' maps and emits only those
-alignments; one reducer places every robot and merges the maps.
+Each map task aligns its follower against the master's map and the other robots' maps it
+can align with (the others are skipped: counter ``pairs skipped``) and emits only those
+alignments, with a record of each skipped pair; one reducer places every robot and merges
+the maps.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from ccslam.mapio import (
     pair_alignment_from_dict,
     pair_alignment_to_dict,
 )
-from ccslam.pipeline import align_robot, merge_global, parse_job2_line
+from ccslam.pipeline import PAIRS_SKIPPED, align_robot, merge_global, parse_job2_line
 from ccslam.records import LocalMap
 
 Wire = dict[str, Any]
@@ -69,15 +71,17 @@ class GlobalMapJob(MRJob):
         if not line.strip():
             return
         robot = parse_job2_line(line)
-        pairs = align_robot(
+        aligned = align_robot(
             robot,
             self._maps,
             master=self.options.master,
             overlap_threshold=self.options.overlap_threshold,
             seed=self.options.seed,
         )
-        self.increment_counter("ccslam", "alignments", len(pairs))
-        yield "global_map", {"robot": robot, "pairs": [pair_alignment_to_dict(p) for p in pairs]}
+        self.increment_counter("ccslam", "alignments", len(aligned.tried))
+        self.increment_counter(*PAIRS_SKIPPED, len(aligned.skipped))
+        pairs = [pair_alignment_to_dict(p) for p in aligned.pairs]
+        yield "global_map", {"robot": robot, "pairs": pairs}
 
     def reducer_init(self) -> None:
         self._maps = self._read_maps()

@@ -7,8 +7,11 @@ import shutil
 from pathlib import Path
 
 import pytest
+from _stripworld import strip_scenario
 
 from ccslam.cli import main
+from ccslam.logio import write_log
+from ccslam.sim import simulate
 
 
 def test_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
@@ -167,7 +170,10 @@ def test_run_writes_maps_run_json_and_plot(
     assert [j["name"] for j in info["jobs"]] == ["local_maps", "global_map"]
     assert info["jobs"][0]["map_tasks"] == 8
     assert info["jobs"][0]["counters"][0]["ccslam"]["map tasks"] == 8
+    assert "pairs_skipped" not in info["jobs"][0]
+    assert info["jobs"][1]["pairs_skipped"] == 0  # every pair of small-4robots can align
     summary = capsys.readouterr().out
+    assert "1 reduce tasks, 0 pairs skipped" in summary
     assert "robot 1: master" in summary
     assert "global map:" in summary
     # the logs' folder holds the simulation's truth: the run is scored and keeps a copy
@@ -203,3 +209,24 @@ def test_run_on_an_unreachable_hadoop_fails_cleanly(
     assert code == 1
     assert "job 1 (local maps) failed on the hadoop runner" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_run_on_a_strip_world_counts_the_pairs_skipped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for robot_log in simulate(strip_scenario(4)).logs:
+        write_log(logs / f"robot-{robot_log.robot}.jsonl", robot_log)
+    out = tmp_path / "out"
+    args = ["run", str(logs), "--out", str(out), "--runner", "inline", "--particles", "2"]
+    assert main([*args, "--tasks-per-robot", "1"]) == 0
+    info = json.loads((out / "run.json").read_text())
+    # robots 2 and 4 share nothing (one follower against the other, both ways); robot 4
+    # against the master 1 is still tried: it fails, and 4 is placed through 3 and 2
+    assert info["jobs"][1]["pairs_skipped"] == 2
+    assert info["jobs"][1]["counters"][0]["ccslam"]["alignments"] == 7
+    summary = capsys.readouterr().out
+    assert "1 reduce tasks, 2 pairs skipped" in summary
+    assert "path 3 -> 2 -> 1" in summary
+    assert "path 4 -> 3 -> 2 -> 1" in summary

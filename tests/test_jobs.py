@@ -7,13 +7,21 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from _stripworld import strip_maps
 
 from ccslam.errors import PipelineError
 from ccslam.jobs.global_map import GlobalMapJob
 from ccslam.jobs.local_maps import LocalMapsJob
-from ccslam.mapio import candidate_from_dict, global_map_from_dict
-from ccslam.pipeline import job2_lines, manifest_lines
+from ccslam.mapio import (
+    candidate_from_dict,
+    candidate_to_dict,
+    global_map_from_dict,
+    global_map_to_dict,
+)
+from ccslam.pipeline import align_robot, job2_lines, manifest_lines, merge_global
+from ccslam.records import Candidate
 
 
 def run_job(job_cls: type, args: list[str]) -> list[tuple[Any, Any]]:
@@ -22,6 +30,18 @@ def run_job(job_cls: type, args: list[str]) -> list[tuple[Any, Any]]:
     with job.make_runner() as runner:
         runner.run()
         return list(job.parse_output(runner.cat_output()))
+
+
+def run_job_counters(job_cls: type, args: list[str]) -> tuple[list[Any], dict[str, int]]:
+    """Run a job on the inline runner: its parsed output and its ``ccslam`` counters."""
+    job = job_cls(["-r", "inline", "--no-conf", *args])
+    with job.make_runner() as runner:
+        runner.run()
+        counters: dict[str, int] = {}
+        for step in runner.counters():
+            for name, n in step.get("ccslam", {}).items():
+                counters[name] = counters.get(name, 0) + n
+        return list(job.parse_output(runner.cat_output())), counters
 
 
 def _manifest(tmp: Path, logs: Path, tasks: int, particles: int) -> tuple[Path, list[str]]:
@@ -96,6 +116,48 @@ def test_job2_fed_job1_output_places_every_robot(tmp_path: Path, small_logs: Pat
     assert g.placements[1].method == "master"
     assert {g.placements[r].method for r in (2, 3, 4)} <= {"ransac", "rendezvous", "unaligned"}
     assert len(g.sig) > 30
+
+
+def test_job2_on_small_4robots_skips_nothing_and_gives_what_every_pair_gives(
+    tmp_path: Path, small_logs: Path
+) -> None:
+    parts, args = _job1_output(tmp_path, small_logs, particles=1)
+    ((_, doc),), counters = run_job_counters(GlobalMapJob, ["--master", "1", *args])
+    # every pair of the built-in default world shares signatures or sightings: all 9 tried
+    assert counters["alignments"] == 9
+    assert counters.get("pairs skipped", 0) == 0
+    maps = {}
+    for part in parts:
+        for line in Path(part).read_text().splitlines():
+            robot, wire = line.split("\t", 1)
+            maps[int(json.loads(robot))] = candidate_from_dict(json.loads(wire)).local_map
+    kw = {"master": 1, "overlap_threshold": 10, "seed": 0}
+    every = [p for r in (2, 3, 4) for p in align_robot(r, maps, every_pair=True, **kw).pairs]
+    assert doc == global_map_to_dict(merge_global(maps, every, master=1))
+
+
+def test_job2_skips_robots_that_share_nothing_and_places_them_through_the_master(
+    tmp_path: Path,
+) -> None:
+    maps = strip_maps(np.random.default_rng(4))
+    side = tmp_path / "part-00000"
+    side.write_text(
+        "".join(
+            f"{r}\t{json.dumps(candidate_to_dict(Candidate(task=0, local_map=m)))}\n"
+            for r, m in sorted(maps.items())
+        )
+    )
+    followers = tmp_path / "job2-input.txt"
+    followers.write_text("\n".join(job2_lines(maps, master=1)) + "\n")
+    args = ["--master", "1", "--local-maps", str(side), str(followers)]
+    ((_, doc),), counters = run_job_counters(GlobalMapJob, args)
+    # robots 2, 3, 4: the master each, and nothing else (2-3 and anything with 4 share nothing)
+    assert counters["alignments"] == 3
+    assert counters["pairs skipped"] == 6
+    g = global_map_from_dict(doc)
+    assert (g.placements[2].path, g.placements[3].path) == ((2, 1), (3, 1))
+    assert g.placements[4].method == "unaligned"
+    assert "3<-4: not tried" in g.placements[4].reason
 
 
 def test_job2_refuses_a_master_without_a_map(tmp_path: Path, small_logs: Path) -> None:

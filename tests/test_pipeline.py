@@ -8,24 +8,34 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _mapfactory import make_map
+from _mapfactory import make_map, sightings
+from _stripworld import STARTS, strip_maps
 
 from ccslam.errors import PipelineError
+from ccslam.geometry import between
 from ccslam.logio import read_log
-from ccslam.mapio import candidate_from_dict, candidate_to_dict
+from ccslam.mapio import (
+    candidate_from_dict,
+    candidate_to_dict,
+    global_map_to_dict,
+    pair_alignment_to_dict,
+)
 from ccslam.pipeline import (
     JOB_GLOBAL_MAP,
     JOB_LOCAL_MAPS,
     ManifestEntry,
+    align_robot,
     best_candidate,
     job2_lines,
     manifest_lines,
+    merge_global,
     parse_job2_line,
     parse_manifest_line,
     peak_rss_bucket,
     peak_rss_kb,
     run_task,
     run_tasks,
+    skip_reason,
     task_rng,
 )
 from ccslam.records import Candidate
@@ -146,3 +156,93 @@ def test_peak_rss_counter_names_a_bucket() -> None:
     assert peak_rss_bucket(60 * 1024) == "map tasks <= 64 MiB"
     assert peak_rss_bucket(64 * 1024 + 1) == "map tasks <= 128 MiB"
     assert peak_rss_bucket(10**8) == "map tasks > 2048 MiB"
+
+
+def _ends(pairs) -> list[tuple[int, int]]:
+    return [(p.target, p.source) for p in pairs]
+
+
+def test_job2_skips_a_pair_that_shares_nothing_and_never_met() -> None:
+    maps = strip_maps(np.random.default_rng(4))
+    kw = {"master": 1, "overlap_threshold": 10, "seed": 9}
+    out = {r: align_robot(r, maps, **kw) for r in (1, 2, 3, 4)}
+    assert out[1].tried == out[1].skipped == ()
+    assert _ends(out[2].tried) == [(1, 2)]
+    assert _ends(out[2].skipped) == [(3, 2), (4, 2)]
+    assert _ends(out[3].tried) == [(1, 3)]
+    assert _ends(out[3].skipped) == [(2, 3), (4, 3)]
+    # the master is tried even when nothing can align the pair
+    assert _ends(out[4].tried) == [(1, 4)]
+    assert out[4].tried[0].transform is None
+    assert _ends(out[4].skipped) == [(2, 4), (3, 4)]
+    for a in out.values():
+        for p in a.skipped:
+            assert (p.method, p.transform, p.overlap) == ("none", None, 0)
+            assert p.reason.startswith("not tried: ")
+    pairs = [p for a in out.values() for p in a.pairs]
+    g = merge_global(maps, pairs, master=1)
+    for r in (2, 3):
+        assert g.placements[r].method == "ransac"
+        assert g.placements[r].path == (r, 1)
+        tf = g.placements[r].transform
+        assert tf is not None
+        assert np.allclose(tf, between(STARTS[1], STARTS[r]), atol=0.05)
+    # an unaligned robot's reason still names every pair, the skipped ones too
+    assert g.placements[4].method == "unaligned"
+    assert "1<-4: overlap 0 <= threshold 10" in g.placements[4].reason
+    assert "2<-4: not tried: robots 2 and 4 share no landmark signature" in g.placements[4].reason
+
+
+def test_job2_every_pair_fails_where_it_skips_and_gives_the_same_map() -> None:
+    maps = strip_maps(np.random.default_rng(4))
+    kw = {"master": 1, "overlap_threshold": 10, "seed": 9}
+    skipping = {r: align_robot(r, maps, **kw) for r in (2, 3, 4)}
+    every = {r: align_robot(r, maps, every_pair=True, **kw) for r in (2, 3, 4)}
+    for r in (2, 3, 4):
+        assert every[r].skipped == ()
+        assert _ends(every[r].tried) == [(1, r), *((t, r) for t in (2, 3, 4) if t != r)]
+        by_ends = {(p.target, p.source): p for p in every[r].tried}
+        for p in skipping[r].tried:
+            assert pair_alignment_to_dict(p) == pair_alignment_to_dict(by_ends[p.target, r])
+        for p in skipping[r].skipped:
+            assert by_ends[p.target, r].transform is None
+    # the merged map and the placed robots do not change; unaligned robot 4's reason does
+    g_skip = global_map_to_dict(
+        merge_global(maps, [p for a in skipping.values() for p in a.pairs], master=1)
+    )
+    g_every = global_map_to_dict(
+        merge_global(maps, [p for a in every.values() for p in a.pairs], master=1)
+    )
+    assert {k: v for k, v in g_skip.items() if k != "robots"} == {
+        k: v for k, v in g_every.items() if k != "robots"
+    }
+    for r in ("1", "2", "3"):
+        assert g_skip["robots"][r] == g_every["robots"][r]
+    assert g_skip["robots"]["4"]["method"] == g_every["robots"]["4"]["method"] == "unaligned"
+
+
+def test_job2_always_tries_the_master_and_places_through_a_third_robot() -> None:
+    maps = {r: m for r, m in strip_maps(np.random.default_rng(4)).items() if r != 4}
+    out = align_robot(3, maps, master=2, overlap_threshold=10, seed=9)
+    assert _ends(out.tried) == [(2, 3), (1, 3)]
+    assert out.tried[0].transform is None
+    assert out.skipped == ()
+    pairs = [*align_robot(1, maps, master=2, overlap_threshold=10, seed=9).pairs, *out.pairs]
+    assert merge_global(maps, pairs, master=2).placements[3].path == (3, 1, 2)
+
+
+def test_a_pair_is_tried_with_one_shared_signature_or_a_sighting_either_way() -> None:
+    cov = np.tile(np.eye(2), (3, 1, 1))
+    xy = np.zeros((3, 2))
+    target = make_map(1, np.array([1, 2, 3]), xy, cov)
+    assert skip_reason(target, make_map(2, np.array([3, 4, 5]), xy, cov)) is None
+    apart = make_map(2, np.array([4, 5, 6]), xy, cov)
+    assert skip_reason(target, apart) is not None
+    seen = sightings(np.array([1.0]), np.array([2]), np.zeros((1, 3)), np.ones((1, 2)), np.zeros(3))
+    saw_target = sightings(
+        np.array([1.0]), np.array([1]), np.zeros((1, 3)), np.ones((1, 2)), np.zeros(3)
+    )
+    assert skip_reason(replace(target, sightings=seen), apart) is None
+    assert skip_reason(target, replace(apart, sightings=saw_target)) is None
+    # a sighting of a third robot does not count
+    assert skip_reason(replace(target, sightings=saw_target), apart) is not None
