@@ -45,6 +45,7 @@ average of 14 to 26 (the 17 runs' wall time is mostly waiting for the cores)::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -146,7 +147,7 @@ def job1_inline(logs: list[RobotLog], particles: int) -> dict[str, float]:
     cpu = 0.0
     for lg in logs:
         entry = ManifestEntry(robot=lg.robot, task=0, particles_per_task=particles, log="log")
-        cpu += least_cpu(lambda e=entry, lg=lg: run_task(e, lg, seed=SEED), runs=1)
+        cpu += least_cpu(functools.partial(run_task, entry, lg, seed=SEED), runs=1)
     first = ManifestEntry(robot=logs[0].robot, task=0, particles_per_task=particles, log="log")
     tracemalloc.start()
     run_task(first, logs[0], seed=SEED)

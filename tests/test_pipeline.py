@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from ccslam.pipeline import (
     JOB_GLOBAL_MAP,
     JOB_LOCAL_MAPS,
     ManifestEntry,
+    RobotAlignments,
     align_robot,
     best_candidate,
     job2_lines,
@@ -39,7 +41,7 @@ from ccslam.pipeline import (
     skip_reason,
     task_rng,
 )
-from ccslam.records import Candidate
+from ccslam.records import Candidate, LocalMap, PairAlignment
 
 
 def test_manifest_has_one_line_per_task_and_parses_back() -> None:
@@ -159,14 +161,20 @@ def test_peak_rss_counter_names_a_bucket() -> None:
     assert peak_rss_bucket(10**8) == "map tasks > 2048 MiB"
 
 
-def _ends(pairs) -> list[tuple[int, int]]:
+def _ends(pairs: Iterable[PairAlignment]) -> list[tuple[int, int]]:
     return [(p.target, p.source) for p in pairs]
+
+
+def _align(
+    robot: int, maps: Mapping[int, LocalMap], *, every_pair: bool = False
+) -> RobotAlignments:
+    """Job 2's mapper for ``robot`` of the strip world: master 1, threshold 10, seed 9."""
+    return align_robot(robot, maps, master=1, overlap_threshold=10, seed=9, every_pair=every_pair)
 
 
 def test_job2_skips_a_pair_that_shares_nothing_and_never_met() -> None:
     maps = strip_maps(np.random.default_rng(4))
-    kw = {"master": 1, "overlap_threshold": 10, "seed": 9}
-    out = {r: align_robot(r, maps, **kw) for r in (1, 2, 3, 4)}
+    out = {r: _align(r, maps) for r in (1, 2, 3, 4)}
     assert out[1].tried == out[1].skipped == ()
     assert _ends(out[2].tried) == [(1, 2)]
     assert _ends(out[2].skipped) == [(3, 2), (4, 2)]
@@ -196,9 +204,8 @@ def test_job2_skips_a_pair_that_shares_nothing_and_never_met() -> None:
 
 def test_job2_every_pair_fails_where_it_skips_and_gives_the_same_map() -> None:
     maps = strip_maps(np.random.default_rng(4))
-    kw = {"master": 1, "overlap_threshold": 10, "seed": 9}
-    skipping = {r: align_robot(r, maps, **kw) for r in (2, 3, 4)}
-    every = {r: align_robot(r, maps, every_pair=True, **kw) for r in (2, 3, 4)}
+    skipping = {r: _align(r, maps) for r in (2, 3, 4)}
+    every = {r: _align(r, maps, every_pair=True) for r in (2, 3, 4)}
     for r in (2, 3, 4):
         assert every[r].skipped == ()
         assert _ends(every[r].tried) == [(1, r), *((t, r) for t in (2, 3, 4) if t != r)]
@@ -217,8 +224,8 @@ def test_job2_every_pair_fails_where_it_skips_and_gives_the_same_map() -> None:
     assert {k: v for k, v in g_skip.items() if k != "robots"} == {
         k: v for k, v in g_every.items() if k != "robots"
     }
-    for r in ("1", "2", "3"):
-        assert g_skip["robots"][r] == g_every["robots"][r]
+    for rid in ("1", "2", "3"):
+        assert g_skip["robots"][rid] == g_every["robots"][rid]
     assert g_skip["robots"]["4"]["method"] == g_every["robots"]["4"]["method"] == "unaligned"
 
 
