@@ -243,6 +243,7 @@ def plot(results: dict[str, list[dict[str, Any]]], png: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
     fig, axes = plt.subplots(1, len(results), figsize=(4 * len(results), 4.2), squeeze=False)
     xlabel = {
@@ -267,6 +268,9 @@ def plot(results: dict[str, list[dict[str, Any]]], png: Path) -> None:
         mem.set_ylabel("MiB")
         mem.legend(fontsize=7, loc="lower right")
         ax.set_title(sweep)
+        ax.set_xticks(xs)
+        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=90)
