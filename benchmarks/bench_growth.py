@@ -36,8 +36,8 @@ The jobs' own work is also measured in this process (inline), as CPU seconds
 
 Prints one table per sweep with the log-log slopes (least squares of ``log y`` on
 ``log x``, over all points and over the last two) of each figure, and draws
-``docs/img/growth.png``. Asserts nothing. About 17 min on the 2-core machine at a load
-average of 14 to 26 (the 17 runs' wall time is mostly waiting for the cores)::
+``docs/img/growth.png``. Asserts nothing. 674 s on the 2-core machine at a load average
+of 15 falling to 9, 1082 s at 18 (the 17 runs' wall time is mostly waiting for the cores)::
 
     .venv/bin/python benchmarks/bench_growth.py
 """
