@@ -1,5 +1,5 @@
-"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``scenarios``,
-``import-mrclam``.
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``evaluate``,
+``export-tum``, ``scenarios``, ``import-mrclam``.
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
@@ -238,6 +238,28 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import evaluate_run, evaluation_json, evaluation_table, truth_path
+
+    ev = evaluate_run(Path(args.dir), truth_path(Path(args.dir), args.truth))
+    print(evaluation_json(ev) if args.json else evaluation_table(ev), end="")
+    return 0
+
+
+def _cmd_export_tum(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import truth_path
+    from ccslam.tum import describe, export_run
+
+    truth = truth_path(Path(args.dir), args.truth)
+    print(
+        *describe(
+            Path(args.out), export_run(Path(args.dir), Path(args.out), truth, force=args.force)
+        ),
+        sep="\n",
+    )
+    return 0
+
+
 def _cmd_import_mrclam(args: argparse.Namespace) -> int:
     from ccslam.errors import DatasetError
     from ccslam.logio import write_log
@@ -323,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
     p.set_defaults(func=_cmd_plot)
 
+    _add_evaluate(sub)
     _add_import_mrclam(sub)
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -391,6 +414,22 @@ def _add_run(sub: Any) -> None:
         "-c", "--conf", action="append", metavar="MRJOB_CONF", help="mrjob config file (may repeat)"
     )
     p.set_defaults(func=_cmd_run)
+
+
+def _add_evaluate(sub: Any) -> None:
+    truth_help = "default: DIR/truth.json if present"
+    p = sub.add_parser("evaluate", help="score a run's global map against a truth.json")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=truth_help)
+    p.add_argument("--json", action="store_true", help="print JSON for tools instead of a table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("export-tum", help="write each robot's global-frame path in TUM format")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--out", required=True, metavar="OUT_DIR", help="folder to create")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=f"its paths too ({truth_help})")
+    p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
+    p.set_defaults(func=_cmd_export_tum)
 
 
 def _add_import_mrclam(sub: Any) -> None:
