@@ -250,13 +250,9 @@ def _cmd_export_tum(args: argparse.Namespace) -> int:
     from ccslam.evaluate import truth_path
     from ccslam.tum import describe, export_run
 
-    truth = truth_path(Path(args.dir), args.truth)
-    print(
-        *describe(
-            Path(args.out), export_run(Path(args.dir), Path(args.out), truth, force=args.force)
-        ),
-        sep="\n",
-    )
+    run, out = Path(args.dir), Path(args.out)
+    done = export_run(run, out, truth_path(run, args.truth), force=args.force)
+    print(*describe(out, done), sep="\n")
     return 0
 
 
