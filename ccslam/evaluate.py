@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from ccslam.errors import MapFormatError, MetricError
 from ccslam.mapio import read_global_map, read_truth
@@ -26,6 +26,7 @@ EVALUATION_FORMAT = "ccslam-evaluation"
 VERSION = 1
 GLOBAL_MAP = "global_map.json"
 TRUTH = "truth.json"
+T = TypeVar("T")
 _LISTED = 12  # signatures listed in the table before "... (N more)"
 
 
@@ -66,7 +67,17 @@ def read_run(run: Path) -> GlobalMap:
         raise MapFormatError(
             f"{run}: holds no {GLOBAL_MAP} ({wrote}not an output folder of ccslam run)"
         )
-    return read_global_map(path)
+    return _checked(read_global_map, path)
+
+
+def _checked(reader: Callable[[Path], T], path: Path) -> T:
+    """``reader(path)``, with a message naming ``path`` when the file cannot be read."""
+    try:
+        return reader(path)
+    except IsADirectoryError as exc:
+        raise MapFormatError(f"{path}: is a folder, not a file") from exc
+    except OSError as exc:
+        raise MapFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
 
 
 def truth_path(run: Path, given: str | None) -> Path | None:
@@ -79,12 +90,7 @@ def truth_path(run: Path, given: str | None) -> Path | None:
 
 def read_truth_file(path: Path) -> Truth:
     """A truth file, with a message naming it when it cannot be read or breaks the format."""
-    try:
-        return read_truth(path)
-    except IsADirectoryError as exc:
-        raise MapFormatError(f"{path}: is a folder, not a truth file") from exc
-    except OSError as exc:
-        raise MapFormatError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    return _checked(read_truth, path)
 
 
 def evaluate_run(run: Path, truth_file: Path | None) -> Evaluation:

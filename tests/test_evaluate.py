@@ -169,7 +169,8 @@ def test_missing_spurious_and_unaligned_are_listed(
         ("wrong format", "global_map.json: format: "),
         ("no truth", "run: no truth.json in the run and no --truth given; nothing to score"),
         ("bad truth", "truth.json: landmarks[0]"),
-        ("truth is a folder", "elsewhere: is a folder, not a truth file"),
+        ("truth is a folder", "elsewhere: is a folder, not a file"),
+        ("global map is a folder", "global_map.json: is a folder, not a file"),
         ("truth lacks a robot", "truth.json against"),
     ],
 )
@@ -188,6 +189,9 @@ def test_a_missing_or_malformed_run_or_truth_is_refused_with_its_file_and_why(
     gm, tj = run / "global_map.json", run / "truth.json"
     if breakage == "bad global map":
         gm.write_text("{")
+    elif breakage == "global map is a folder":
+        gm.unlink()
+        gm.mkdir()
     elif breakage == "wrong format":
         tj.replace(gm)  # a truth where the map should be
     elif breakage == "bad truth":
