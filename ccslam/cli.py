@@ -1,5 +1,5 @@
-"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``scenarios``,
-``import-mrclam``.
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``evaluate``,
+``export-tum``, ``scenarios``, ``import-mrclam``.
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
@@ -228,18 +228,43 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from ccslam.mapio import read_global_map, read_truth
-    from ccslam.plot import plot_global_map
+    from ccslam.errors import MapFormatError
+    from ccslam.mapio import read_global_map, read_local_map, read_truth
+    from ccslam.plot import plot_run
 
     run_dir = Path(args.dir)
     global_map = read_global_map(run_dir / "global_map.json")
     truth_path = Path(args.truth) if args.truth else run_dir / "truth.json"
     truth = read_truth(truth_path) if truth_path.exists() else None
+    local_maps = {m.robot: m for m in map(read_local_map, run_dir.glob("local_maps/robot-*.json"))}
+    if args.local_maps and not local_maps:
+        raise MapFormatError(f"{run_dir}/local_maps: no robot-<id>.json to draw (--local-maps)")
     png = Path(args.out) if args.out else run_dir / "global_map.png"
-    plot_global_map(global_map, png, truth=truth)
+    figures = plot_run(
+        global_map, png, truth=truth, local_maps=local_maps, draw_local_maps=args.local_maps
+    )
     if png.resolve().parent == run_dir.resolve():
-        add_to_marker(run_dir, [png.name])
-    print(f"{png}: global map{' with truth' if truth is not None else ''}")
+        add_to_marker(run_dir, [f.path.name for f in figures])
+    for f in figures:
+        print(f"{f.path}: {f.what}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import evaluate_run, evaluation_json, evaluation_table, truth_path
+
+    ev = evaluate_run(Path(args.dir), truth_path(Path(args.dir), args.truth))
+    print(evaluation_json(ev) if args.json else evaluation_table(ev), end="")
+    return 0
+
+
+def _cmd_export_tum(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import truth_path
+    from ccslam.tum import describe, export_run
+
+    run, out = Path(args.dir), Path(args.out)
+    done = export_run(run, out, truth_path(run, args.truth), force=args.force)
+    print(*describe(out, done), sep="\n")
     return 0
 
 
@@ -326,8 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
     p.add_argument("--truth", metavar="TRUTH_JSON", help="default: DIR/truth.json if present")
     p.add_argument("--out", metavar="PNG", help="default: DIR/global_map.png")
+    p.add_argument(
+        "--local-maps", action="store_true", help="also draw DIR/local_maps to PNG-local-maps.png"
+    )
     p.set_defaults(func=_cmd_plot)
 
+    _add_evaluate(sub)
     _add_import_mrclam(sub)
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -396,6 +425,22 @@ def _add_run(sub: Any) -> None:
         "-c", "--conf", action="append", metavar="MRJOB_CONF", help="mrjob config file (may repeat)"
     )
     p.set_defaults(func=_cmd_run)
+
+
+def _add_evaluate(sub: Any) -> None:
+    truth_help = "default: DIR/truth.json if present"
+    p = sub.add_parser("evaluate", help="score a run's global map against a truth.json")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=truth_help)
+    p.add_argument("--json", action="store_true", help="print JSON for tools instead of a table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("export-tum", help="write each robot's global-frame path in TUM format")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--out", required=True, metavar="OUT_DIR", help="folder to create")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=f"its paths too ({truth_help})")
+    p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
+    p.set_defaults(func=_cmd_export_tum)
 
 
 def _add_import_mrclam(sub: Any) -> None:
