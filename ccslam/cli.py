@@ -1,5 +1,5 @@
-"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``scenarios``,
-``import-mrclam``.
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``evaluate``,
+``export-tum``, ``scenarios``, ``import-mrclam``.
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
@@ -197,6 +197,8 @@ def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
 
 
 def _print_run_summary(out: Path, result: RunResult) -> None:
+    from ccslam.pipeline import PAIRS_SKIPPED
+
     g = result.global_map
     for rid, p in sorted(g.placements.items()):
         if p.method == "master":
@@ -217,9 +219,12 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
         f"{g.conflicts} conflicts) -> {out / 'global_map.json'}"
     )
     for job in result.jobs:
+        skipped = (
+            f", {job.counter(*PAIRS_SKIPPED)} pairs skipped" if job.name == "global_map" else ""
+        )
         print(
             f"job {job.name}: {job.seconds:.1f} s, {job.map_tasks} map tasks, "
-            f"{job.reduce_tasks} reduce tasks"
+            f"{job.reduce_tasks} reduce tasks{skipped}"
         )
 
 
@@ -243,6 +248,24 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         add_to_marker(run_dir, [f.path.name for f in figures])
     for f in figures:
         print(f"{f.path}: {f.what}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import evaluate_run, evaluation_json, evaluation_table, truth_path
+
+    ev = evaluate_run(Path(args.dir), truth_path(Path(args.dir), args.truth))
+    print(evaluation_json(ev) if args.json else evaluation_table(ev), end="")
+    return 0
+
+
+def _cmd_export_tum(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import truth_path
+    from ccslam.tum import describe, export_run
+
+    run, out = Path(args.dir), Path(args.out)
+    done = export_run(run, out, truth_path(run, args.truth), force=args.force)
+    print(*describe(out, done), sep="\n")
     return 0
 
 
@@ -334,6 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_plot)
 
+    _add_evaluate(sub)
     _add_import_mrclam(sub)
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -417,6 +441,22 @@ def _add_run(sub: Any) -> None:
         "-c", "--conf", action="append", metavar="MRJOB_CONF", help="mrjob config file (may repeat)"
     )
     p.set_defaults(func=_cmd_run)
+
+
+def _add_evaluate(sub: Any) -> None:
+    truth_help = "default: DIR/truth.json if present"
+    p = sub.add_parser("evaluate", help="score a run's global map against a truth.json")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=truth_help)
+    p.add_argument("--json", action="store_true", help="print JSON for tools instead of a table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("export-tum", help="write each robot's global-frame path in TUM format")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--out", required=True, metavar="OUT_DIR", help="folder to create")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=f"its paths too ({truth_help})")
+    p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
+    p.set_defaults(func=_cmd_export_tum)
 
 
 def _add_import_mrclam(sub: Any) -> None:
