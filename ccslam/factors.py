@@ -8,7 +8,12 @@ Keyframes
 Each robot gets one pose variable per *keyframe time* (:func:`keyframe_times`): its
 landmark-observation times, its robot-sighting times, the times other robots sighted it
 (inside its log span), its first and last record, and evenly spaced fill so that no gap
-exceeds ``max_gap`` (1 s by default).
+exceeds ``max_gap`` (1 s by default) -- where the log has the records for it: a gap that
+holds fewer odometry records than it would need fill points gets instead the first
+odometry record of each ``max_gap`` of it, so that the keyframes grow with the records,
+not with the time a log spans (one odometry record at t = 1e9 after a minute of log
+would otherwise ask for a billion keyframes; the filter's step grid follows the same
+rule, :mod:`ccslam.schedule`).
 
 Odometry
 --------
@@ -187,6 +192,14 @@ class FactorProblem:
         return tuple(sorted(linked))
 
 
+def _first_per_bin(t: FloatArray, start: float, width: float) -> FloatArray:
+    """The first of the ascending times ``t`` in each bin ``[start + k width, ...)``."""
+    if t.size == 0:
+        return t
+    k = np.floor((t - start) / width)
+    return np.asarray(t[np.concatenate([[True], k[1:] != k[:-1]])], dtype=np.float64)
+
+
 def keyframe_times(
     log: RobotLog, sighted_at: ArrayLike = (), max_gap: float = KEYFRAME_GAP
 ) -> FloatArray:
@@ -213,7 +226,14 @@ def keyframe_times(
     base = np.unique(np.concatenate([[t0, t_end], log.lm_t, log.rb_t, seen]))
     gaps = np.diff(base)
     n_fill = np.where(gaps > max_gap * (1.0 + 1e-9), np.ceil(gaps / max_gap - 1e-9) - 1.0, 0.0)
-    n_fill = n_fill.astype(np.int64)
+    lo = np.searchsorted(log.odom_t, base[:-1], "right")
+    hi = np.searchsorted(log.odom_t, base[1:], "left")
+    sparse = n_fill > hi - lo
+    at_records = [
+        _first_per_bin(log.odom_t[lo[i] : hi[i]], base[i], max_gap) for i in np.flatnonzero(sparse)
+    ]
+    n_fill = np.where(sparse, 0, n_fill).astype(np.int64)
+    base = np.unique(np.concatenate([base, *at_records]))
     if not n_fill.any():
         return base
     owner = np.repeat(np.arange(gaps.size), n_fill)

@@ -127,6 +127,21 @@ def test_keyframes_hold_every_observation_time_and_the_sightings_by_others() -> 
             assert np.all(np.isin(inside, t))
 
 
+def test_keyframes_grow_with_the_records_not_the_time_a_log_spans() -> None:
+    lg = _noise_free().logs[0]
+    base = keyframe_times(lg)
+    far = dataclasses.replace(
+        lg,
+        odom_t=np.append(lg.odom_t, 1e9),
+        odom_v=np.append(lg.odom_v, 0.0),
+        odom_w=np.append(lg.odom_w, 0.0),
+    )
+    t = keyframe_times(far)
+    assert t.size == base.size + 1  # the far record's time alone: no fill where no record is
+    assert t[-1] == 1e9
+    assert np.array_equal(t[:-1], base)
+
+
 # ------------------------------------------------------------------ the covariance
 
 
@@ -231,8 +246,9 @@ def test_standing_still_is_singular_and_the_problem_floors_it() -> None:
         assert c[2, 2] > 0.0
         assert c[1, 1] == pytest.approx(0.0, abs=1e-18)  # no lateral slip
     chain = build_problem([lg]).chains[1]
-    assert np.array_equal(chain.t, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
-    assert np.allclose(chain.cov - cov, np.diag(COV_FLOOR_STD**2))
+    assert np.array_equal(chain.t, [0.0, 2.0, 3.0, 4.0, 5.0])  # no fill before the first record
+    _, at_keys = preintegrate(lg, chain.t)
+    assert np.allclose(chain.cov - at_keys, np.diag(COV_FLOOR_STD**2))
     assert np.all(np.linalg.eigvalsh(chain.cov) > 0.0)
 
 
@@ -247,14 +263,18 @@ def test_cov_in_end_frame_rotates_the_translation_by_the_motion() -> None:
     assert np.allclose(out[:2, 2], 0.0)
 
 
-def test_fill_keeps_every_gap_under_the_limit() -> None:
-    lg = _log(np.array([[0.0, 1.0, 0.0]]), 3.5, 0.1, 0.1)
+def test_fill_keeps_every_gap_under_the_limit_where_the_log_has_records() -> None:
+    rows = np.column_stack([np.arange(0.0, 3.5, 0.25), np.ones(14), np.zeros(14)])
+    lg = _log(rows, 3.5, 0.1, 0.1)
     t = keyframe_times(lg, sighted_at=[0.4, 9.0])  # 9.0 is outside the log: ignored
     assert t[0] == 0.0
     assert t[-1] == 3.5
     assert 0.4 in t
     assert 9.0 not in t
     assert np.diff(t).max() <= 1.0
+    # one record at t = 0 and none after: nothing to fill the gap with, none invented
+    sparse = keyframe_times(_log(rows[:1], 3.5, 0.1, 0.1), sighted_at=[0.4])
+    assert np.array_equal(sparse, [0.0, 0.4, 3.5])
 
 
 def test_preintegrate_refuses_times_outside_the_log() -> None:

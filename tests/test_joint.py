@@ -37,7 +37,7 @@ def _merged(seed: int, drop: int | None = None) -> GlobalMap:
     pairs = [
         p
         for r in sorted(maps)
-        for p in align_robot(r, maps, master=MASTER, overlap_threshold=10, seed=seed)
+        for p in align_robot(r, maps, master=MASTER, overlap_threshold=10, seed=seed).pairs
         if drop not in (p.source, p.target)
     ]
     return merge_global(maps, pairs, master=MASTER)
