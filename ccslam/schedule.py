@@ -3,7 +3,9 @@
 The filter (:mod:`ccslam.fastslam2`) takes one step per *step time*: every time with
 landmark observations (all observations of a timestamp form one group), every robot
 sighting, the log's first and last record, and enough extra times that no two steps are more
-than ``trajectory_dt`` apart. Between two step times it never loops over odometry records:
+than ``trajectory_dt`` apart where the odometry is that dense (elsewhere the odometry records'
+own times: the steps grow with the records, never with the span of time; :func:`_fill`).
+Between two step times it never loops over odometry records:
 :func:`build_schedule` integrates the whole log's noise-free odometry once, vectorised over
 its segments (headings by ``cumsum``, positions by summed exact arcs), and keeps per step
 
@@ -86,19 +88,53 @@ class Schedule:
 
 
 def _step_times(log: RobotLog, t0: float, t_end: float, dt: float) -> FloatArray:
-    """Observation and sighting times, the span's ends, and fill so no gap exceeds ``dt``."""
+    """Observation and sighting times, the span's ends, and fill (see :func:`_fill`)."""
     base = np.unique(np.concatenate([[t0, t_end], log.lm_t, log.rb_t]))
+    fill = _fill(base, np.asarray(log.odom_t, dtype=np.float64), dt)
+    return base if fill.size == 0 else np.unique(np.concatenate([base, fill]))
+
+
+def _fill(base: FloatArray, odom_t: FloatArray, dt: float) -> FloatArray:
+    """The step times added between the ``base`` times, as many as the records allow.
+
+    A gap of ``base`` longer than ``dt`` needs ``n = ceil(gap / dt) - 1`` evenly spaced
+    fill times. A gap holding at least ``n - 1`` odometry records gets them (every gap of a
+    log whose odometry comes at least once per ``dt``). A sparser gap gets instead, in each
+    ``dt``-long window from its start that holds odometry records, the first record's
+    time: every window with a record has a pose, and the step count is bounded by the
+    records, never by the time the log spans (one odometry record at ``t = 1e9`` after a
+    30 s log would otherwise ask for 1e9 steps).
+
+    Parameters
+    ----------
+    base : (B,) ascending, unique.
+    odom_t : (N,) ascending odometry record times.
+
+    Returns
+    -------
+    (F,) fill times, ``F <= N + B``, not sorted.
+    """
     gaps = np.diff(base)
     n_fill = np.where(gaps > dt * (1.0 + 1e-9), np.ceil(gaps / dt - 1e-9) - 1.0, 0.0)
-    n_fill = n_fill.astype(np.int64)
-    if not n_fill.any():
-        return base
+    inside = np.searchsorted(odom_t, base[1:], "left") - np.searchsorted(odom_t, base[:-1], "right")
+    sparse = n_fill > inside + 1
+    n_fill = np.where(sparse, 0, n_fill).astype(np.int64)
     owner = np.repeat(np.arange(gaps.size), n_fill)
     # j-th of n fill points in gap i: base[i] + gap_i * j / (n + 1)
     first = np.cumsum(n_fill) - n_fill
     j = np.arange(owner.size) - first[owner] + 1
     fill = base[owner] + gaps[owner] * j / (n_fill[owner] + 1)
-    return np.unique(np.concatenate([base, fill]))
+    if not sparse.any():
+        return np.asarray(fill, dtype=np.float64)
+    gap_of = np.searchsorted(base, odom_t, "right") - 1
+    gap_c = np.clip(gap_of, 0, gaps.size - 1)
+    keep = (gap_of == gap_c) & (odom_t > base[gap_c]) & sparse[gap_c]
+    t_in, gap_in = odom_t[keep], gap_c[keep]
+    # the first record of each dt-long window from the gap's start
+    window = np.floor((t_in - base[gap_in]) / dt)
+    first_in = np.ones(t_in.size, dtype=bool)
+    first_in[1:] = (gap_in[1:] != gap_in[:-1]) | (window[1:] != window[:-1])
+    return np.concatenate([fill, t_in[first_in]])
 
 
 def _psd_cholesky3(upper: FloatArray) -> FloatArray:
