@@ -69,6 +69,7 @@ from ccslam.islands import (
     reweight,
 )
 from ccslam.landmark_ekf import GATE_CHI2, SensorModel
+from ccslam.loglimits import noise_rule, sensor_rule
 from ccslam.particles import Particles, move_and_map, resample, trace_paths
 from ccslam.records import LocalMap, RobotLog, RobotSightings
 from ccslam.schedule import Schedule, build_schedule
@@ -146,10 +147,13 @@ def _settings(
     m, s = log.header.motion, log.header.sensor
     if not (m.sigma_v >= 0.0 and m.sigma_w >= 0.0):
         raise FilterError(f"{where}: motion sigmas must be >= 0, got {m}")
-    if not (s.sigma_range > 0.0 and s.sigma_bearing > 0.0):
-        raise FilterError(
-            f"{where}: sensor sigmas must be > 0 (a perfect sensor has no likelihood), got {s}"
-        )
+    for name, sigma in (("sigma_range", s.sigma_range), ("sigma_bearing", s.sigma_bearing)):
+        rule = noise_rule("sensor", sigma)  # the log reader's rules (ccslam.loglimits)
+        if rule is not None:
+            raise FilterError(f"{where}: sensor sigmas: {name} {rule} ({sigma!r})")
+    rule = sensor_rule(s.sigma_range, s.sigma_bearing)
+    if rule is not None:
+        raise FilterError(f"{where}: sensor sigmas: sigma_range {rule} ({s.sigma_range!r})")
     if not gate > 0.0:
         raise FilterError(f"{where}: the gate must be > 0 (math.inf: none), got {gate}")
     return _Settings(
@@ -296,29 +300,32 @@ def _run(
     ess_floor = settings.resample_threshold * P
     times, deltas, chols = sch.t.tolist(), sch.delta.tolist(), sch.chol.tolist()
     noisy = (sch.chol[:, [0, 2, 5]] != 0.0).any(axis=1).tolist()
-    for k in range(n_steps):
-        normals, offsets = draws.step(k)
-        inc = move_and_map(
-            pt,
-            deltas[k],
-            chols[k],
-            normals if noisy[k] else None,
-            sch.groups[k],
-            use_fs2=settings.use_fs2,
-            sensor=settings.sensor,
-        )
-        run.poses_at[k, 0] = pt.x
-        run.poses_at[k, 1] = pt.y
-        run.poses_at[k, 2] = pt.th
-        if inc is None:
-            continue
-        pt.log_w, lse = reweight(pt.log_w, inc, P, where, times[k])
-        run.log_evidence += lse
-        if P > 1 and k < n_steps - 1:
-            done = resample(pt, P, ess_floor, offsets)
-            if done is not None:
-                run.ancestry.append((k, done[1]))
-                run.resamplings += done[0]
+    # a value the arithmetic cannot carry shows as a non-finite weight, which reweight
+    # refuses as a FilterError; numpy's warnings on the way there would only be noise
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for k in range(n_steps):
+            normals, offsets = draws.step(k)
+            inc = move_and_map(
+                pt,
+                deltas[k],
+                chols[k],
+                normals if noisy[k] else None,
+                sch.groups[k],
+                use_fs2=settings.use_fs2,
+                sensor=settings.sensor,
+            )
+            run.poses_at[k, 0] = pt.x
+            run.poses_at[k, 1] = pt.y
+            run.poses_at[k, 2] = pt.th
+            if inc is None:
+                continue
+            pt.log_w, lse = reweight(pt.log_w, inc, P, where, times[k])
+            run.log_evidence += lse
+            if P > 1 and k < n_steps - 1:
+                done = resample(pt, P, ess_floor, offsets)
+                if done is not None:
+                    run.ancestry.append((k, done[1]))
+                    run.resamplings += done[0]
     return run
 
 

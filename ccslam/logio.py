@@ -18,7 +18,10 @@ Choices where the format leaves room:
   bits: ``2.0`` and ``true`` are refused. Numbers may be JSON integers or floats, never
   ``true``/``false``; ``NaN``, ``Infinity`` and numbers too large for a float are refused
   as not finite.
-- Noise ``sigma_*`` must be finite and >= 0 (zero: a noise-free simulation).
+- Numbers beyond what the filter's arithmetic can carry are refused
+  (:mod:`ccslam.loglimits`): times, velocities, turn rates, ranges and sigmas beyond
+  ``1e15`` in absolute value; sensor sigmas below ``1e-15``, zero included (a sensor
+  without noise has no likelihood). Motion sigmas may be 0 (exact odometry).
 - Bearings outside ``(-pi, pi]`` (e.g. ``-pi`` from ``atan2``, or a sensor reporting
   ``[0, 2 pi)``) are accepted and wrapped with :func:`ccslam.geometry.wrap_angle`; bearings
   inside come back bit for bit.
@@ -34,7 +37,6 @@ from __future__ import annotations
 import gzip
 import io
 import json
-import math
 import os
 import sys
 import zlib
@@ -48,6 +50,14 @@ from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import LogFormatError
 from ccslam.fields import I64_MAX, I64_MIN, Reader, show
 from ccslam.geometry import wrap_angle
+from ccslam.loglimits import (
+    MAGNITUDE_MAX,
+    Own,
+    header_noise,
+    magnitude_rule,
+    noise_rule,
+    range_rule,
+)
 from ccslam.outputs import atomic_write
 from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
 
@@ -59,7 +69,6 @@ GZIP_MAGIC = b"\x1f\x8b"
 HEADER_KEYS = frozenset({"type", "format", "version", "robot", "motion", "sensor"})
 RECORD_TYPES = ("odom", "landmark", "robot")
 
-NOISE_KEYS = {"motion": ("sigma_v", "sigma_w"), "sensor": ("sigma_range", "sigma_bearing")}
 
 _FMAX = sys.float_info.max
 _COLUMNS = {"odom": "ddd", "landmark": "dqdd", "robot": "dqdd"}  # array codes: t first
@@ -125,8 +134,17 @@ def _field(r: Reader[LogFormatError], obj: Mapping[str, Any], key: str) -> Any:
     return r.key(obj, key, f'"{key}"')
 
 
+def _bounded(r: Reader[LogFormatError], obj: Mapping[str, Any], key: str) -> float:
+    """A finite number within the arithmetic's limits (:mod:`ccslam.loglimits`)."""
+    value = r.number(_field(r, obj, key), f'"{key}"')
+    rule = magnitude_rule(value)
+    if rule is not None:
+        raise r.breach(f'"{key}"', rule, value)
+    return value
+
+
 def _time(r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float) -> float:
-    t = r.number(_field(r, obj, "t"), '"t"')
+    t = _bounded(r, obj, "t")
     if t < last_t:
         raise r.fail('"t"', "went backwards", f"{t!r} < {last_t!r}")
     return t
@@ -134,11 +152,11 @@ def _time(r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float) -> f
 
 def _odom(r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float) -> tuple[Any, ...]:
     t = _time(r, obj, last_t)
-    return t, r.number(_field(r, obj, "v"), '"v"'), r.number(_field(r, obj, "w"), '"w"')
+    return t, _bounded(r, obj, "v"), _bounded(r, obj, "w")
 
 
 def _sighting(
-    r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float, key: str, own: int
+    r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float, key: str, own: Own
 ) -> tuple[Any, ...]:
     """A landmark (``key`` ``"sig"``) or robot (``"other"``) sighting's values."""
     t = _time(r, obj, last_t)
@@ -146,14 +164,16 @@ def _sighting(
         ident = r.integer(_field(r, obj, key), '"sig"')
     else:
         ident = r.integer(_field(r, obj, key), '"other"', lo=1)
-        if ident == own:
+        if ident == own.robot:
             raise r.breach('"other"', "is the log's own robot", ident)
     rng = r.non_negative(_field(r, obj, "range"), '"range"')
+    if rng > own.range_max:
+        raise r.breach('"range"', range_rule(own.range_max), rng)
     return t, ident, rng, r.number(_field(r, obj, "bearing"), '"bearing"')
 
 
 def _checked_record(
-    raw: bytes | str, where: str, last_t: float, own: int
+    raw: bytes | str, where: str, last_t: float, own: Own
 ) -> tuple[str, tuple[Any, ...]] | None:
     """A record that is not plainly valid: its kind and values, or the worded error.
 
@@ -169,13 +189,6 @@ def _checked_record(
     return kind, _sighting(r, obj, last_t, "sig" if kind == "landmark" else "other", own)
 
 
-def _noise(r: Reader[LogFormatError], header: Mapping[str, Any], group: str) -> list[float]:
-    what = f'header "{group}"'
-    values = r.obj(r.key(header, group, what), what)
-    names = [(key, f'header "{group}.{key}"') for key in NOISE_KEYS[group]]
-    return [r.non_negative(r.key(values, key, name), name) for key, name in names]
-
-
 def _header(obj: Mapping[str, Any], where: str) -> LogHeader:
     r = _reader(where)
     if "type" not in obj:
@@ -185,8 +198,8 @@ def _header(obj: Mapping[str, Any], where: str) -> LogHeader:
     for key, expected in (("format", FORMAT), ("version", VERSION)):
         r.equal(r.key(obj, key, f'header "{key}"'), f'header "{key}"', expected)
     robot = r.integer(r.key(obj, "robot", 'header "robot"'), 'header "robot"', lo=1)
-    sigma_v, sigma_w = _noise(r, obj, "motion")
-    sigma_range, sigma_bearing = _noise(r, obj, "sensor")
+    sigma_v, sigma_w = header_noise(r, obj, "motion")
+    sigma_range, sigma_bearing = header_noise(r, obj, "sensor")
     return LogHeader(
         robot=robot,
         motion=MotionNoise(sigma_v=sigma_v, sigma_w=sigma_w),
@@ -228,12 +241,12 @@ def read_log_stream(lines: Iterable[bytes | str], source: str) -> RobotLog:
     numbered = enumerate(lines, 1)
     header = _read_header(numbered, source)
     columns: _Columns = {kind: tuple(array(c) for c in codes) for kind, codes in _COLUMNS.items()}
-    _read_records(numbered, header.robot, columns, source)
+    _read_records(numbered, Own.of(header), columns, source)
     return _log_from(header, columns, source)
 
 
 def _read_records(
-    numbered: Iterator[tuple[int, bytes | str]], own: int, columns: _Columns, source: str
+    numbered: Iterator[tuple[int, bytes | str]], own: Own, columns: _Columns, source: str
 ) -> None:
     """Append the records to ``columns``. The fast path takes only records that are plainly
     valid (floats, in range, in order) and goes on to the next line; anything else falls
@@ -245,7 +258,8 @@ def _read_records(
     add_rb_t, add_rb_other, add_rb_range, add_rb_bearing = (c.append for c in columns["robot"])
     loads = json.loads
     fmax, nfmax, imin, imax = _FMAX, -_FMAX, I64_MIN, I64_MAX
-    last_t = -math.inf
+    lim, nlim, rmax, own_robot = MAGNITUDE_MAX, -MAGNITUDE_MAX, own.range_max, own.robot
+    last_t = nlim  # the first record's t is checked against -lim by the same comparison
     for lineno, raw in numbered:
         try:
             obj = loads(raw.decode() if type(raw) is bytes else raw)
@@ -257,9 +271,9 @@ def _read_records(
                     and type(a) is int
                     and type(r) is float
                     and type(b) is float
-                    and last_t <= t <= fmax
+                    and last_t <= t <= lim
                     and imin <= a <= imax
-                    and 0.0 <= r <= fmax
+                    and 0.0 <= r <= rmax
                     and nfmax <= b <= fmax
                 ):
                     add_lm_t(t)
@@ -274,9 +288,9 @@ def _read_records(
                     type(t) is float
                     and type(v) is float
                     and type(w) is float
-                    and last_t <= t <= fmax
-                    and nfmax <= v <= fmax
-                    and nfmax <= w <= fmax
+                    and last_t <= t <= lim
+                    and nlim <= v <= lim
+                    and nlim <= w <= lim
                 ):
                     add_odom_t(t)
                     add_odom_v(v)
@@ -290,10 +304,10 @@ def _read_records(
                     and type(a) is int
                     and type(r) is float
                     and type(b) is float
-                    and last_t <= t <= fmax
+                    and last_t <= t <= lim
                     and 1 <= a <= imax
-                    and a != own
-                    and 0.0 <= r <= fmax
+                    and a != own_robot
+                    and 0.0 <= r <= rmax
                     and nfmax <= b <= fmax
                 ):
                     add_rb_t(t)
@@ -426,8 +440,9 @@ def _check_writable_header(h: LogHeader, where: str) -> None:
         ("sigma_range", h.sensor.sigma_range),
         ("sigma_bearing", h.sensor.sigma_bearing),
     ):
-        if not (math.isfinite(sigma) and sigma >= 0.0):
-            raise _error(where, f"header {name} is not finite and >= 0", repr(sigma))
+        rule = noise_rule("motion" if name in ("sigma_v", "sigma_w") else "sensor", sigma)
+        if rule is not None:
+            raise _error(where, f"header {name} {rule}", repr(sigma))
     clash = sorted(HEADER_KEYS & set(h.extra))
     if clash:
         raise _error(where, "header extra keys clash with the format's keys", ", ".join(clash))

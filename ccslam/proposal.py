@@ -165,8 +165,9 @@ def _factor(sums: FloatArray, l33: float) -> tuple[FloatArray, ...]:
     """The Cholesky factor ``C`` of the precision ``A`` and ``y = C^-1 b``.
 
     ``A = I + sum_k J_k^T W_k J_k``, ``b = sum_k J_k^T W_k r_k`` from :func:`_information`;
-    ``A >= I``, so every pivot is >= 1. Returns ``(c11, c21, c22, c31, c32, c33, y1, y2,
-    y3)``, (N,) each.
+    ``A >= I``, so every pivot is >= 1: a pivot that rounding puts under 1 (an information
+    1e25 times the prior's in two directions, none in the third) is taken as 1. Returns
+    ``(c11, c21, c22, c31, c32, c33, y1, y2, y3)``, (N,) each.
     """
     a11 = 1.0 + sums[0]
     a12 = sums[1]
@@ -177,9 +178,9 @@ def _factor(sums: FloatArray, l33: float) -> tuple[FloatArray, ...]:
     b1, b2, b3 = -sums[6], -sums[7], -l33 * sums[8]
     c11 = np.sqrt(a11)
     c21, c31 = a12 / c11, a13 / c11
-    c22 = np.sqrt(a22 - c21 * c21)
+    c22 = np.sqrt(np.maximum(a22 - c21 * c21, 1.0))
     c32 = (a23 - c31 * c21) / c22
-    c33 = np.sqrt(a33 - c31 * c31 - c32 * c32)
+    c33 = np.sqrt(np.maximum(a33 - c31 * c31 - c32 * c32, 1.0))
     y1 = b1 / c11
     y2 = (b2 - c21 * y1) / c22
     y3 = (b3 - c31 * y1 - c32 * y2) / c33

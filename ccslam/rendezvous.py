@@ -63,6 +63,8 @@ from ccslam.rigid import (
 #: pair), and the median (for a robust scale estimate).
 CHI2_3DOF_99 = 11.344866730144373
 CHI2_3DOF_50 = 2.365973884375338
+#: the largest condition number of a pair's covariance that its inverse survives
+_COND_MAX = 1e12
 
 #: sensor noise assumed when neither the caller nor a map says (the format spec's example
 #: header): range in metres, bearing in radians.
@@ -352,6 +354,18 @@ def _mutual(
         noise_a=noise_a,
         noise_b=noise_b,
     )
+    if not (np.all(np.isfinite(cov)) and np.all(np.linalg.cond(cov) < _COND_MAX)):
+        return RendezvousResult(
+            None,
+            None,
+            "none",
+            0,
+            int(ia.size),
+            None,
+            f"robots {target.robot} and {source.robot}: the covariances of their mutual "
+            "sighting pairs are singular in float64 (sensor noise far out of scale with "
+            "the ranges)",
+        )
     mean, mean_cov, inl = _robust_mean_se2(est, cov, gate)
     # residuals: where the sightings put each robot versus where the transform puts it
     th = np.float64(mean[2])

@@ -135,19 +135,19 @@ def test_round_trip_extreme_floats(tmp_path: Path) -> None:
             2.2250738585072014e-308,
             1e-300,
             0.1 + 0.2,
-            1e16,
-            1.7976931348623157e308,
+            1e14 - 0.015625,
+            1e15,  # the largest magnitude the reader takes (ccslam.loglimits)
         ]
     )
     n = special.size
     log = RobotLog(
-        header=LogHeader(1, MotionNoise(0.0, 1e-300), SensorNoise(1e300, 5e-324)),
-        odom_t=np.linspace(-1e300, 1e300, n),
+        header=LogHeader(1, MotionNoise(0.0, 1e-300), SensorNoise(1e8, 1e1)),
+        odom_t=np.linspace(-1e15, 1e15, n),
         odom_v=special,
         odom_w=-special,
-        lm_t=np.linspace(-1e300, 1e300, n),
+        lm_t=np.linspace(-1e15, 1e15, n),
         lm_sig=np.array([-(2**63), 2**63 - 1, 0, -1, 1, 17, 10**18, -(10**18)]),
-        lm_range=special,
+        lm_range=np.minimum(special, 1e14),  # 1e7 sigma_range / sigma_bearing at most
         lm_bearing=np.array([np.pi, -np.pi + 1e-15, 1e-300, -1e-300, 0.0, -0.0, 3.0, -3.0]),
         rb_t=np.zeros(0),
         rb_other=np.zeros(0, dtype=np.int64),

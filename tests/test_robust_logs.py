@@ -7,9 +7,17 @@ are refused by the log reader (``FILE:LINE: rule``), so ``validate`` and ``run``
 
 from __future__ import annotations
 
-import numpy as np
-from _edgelogs import make_log
+import json
+from collections.abc import Callable
+from pathlib import Path
 
+import numpy as np
+import pytest
+from _edgelogs import header_line, make_log, write_lines
+
+from ccslam.cli import main
+from ccslam.errors import FilterError
+from ccslam.fastslam2 import run_island
 from ccslam.schedule import build_schedule
 
 
@@ -46,3 +54,130 @@ def test_sparse_odometry_has_a_step_at_each_record() -> None:
     sch = build_schedule(log, 1.0)
     assert sch is not None
     assert np.array_equal(sch.t, odom_t)
+
+
+# ----------------------------------------------------------- the log reader's limits
+
+
+def _pair(small_logs: Path, dest: Path, edit: Callable[[list[str]], list[str]]) -> Path:
+    """Robots 1 and 2 of small-4robots, their first 300 lines; ``edit`` changes robot 1's."""
+    dest.mkdir()
+    for robot in (1, 2):
+        lines = (small_logs / f"robot-{robot}.jsonl").read_text().splitlines()[:300]
+        write_lines(dest / f"robot-{robot}.jsonl", edit(lines) if robot == 1 else lines)
+    return dest
+
+
+def _set(kind: str, key: str, value: float, nth: int = 3) -> Callable[[list[str]], list[str]]:
+    """An edit: ``key`` of the ``nth`` record of ``kind`` after line 150 set to ``value``."""
+
+    def edit(lines: list[str]) -> list[str]:
+        seen = 0
+        for i in range(150, len(lines)):
+            record = json.loads(lines[i])
+            if record["type"] == kind:
+                seen += 1
+                if seen == nth:
+                    record[key] = value
+                    lines[i] = json.dumps(record)
+                    return lines
+        raise AssertionError(f"no {kind} record to edit")
+
+    return edit
+
+
+def _noise(**sigmas: float) -> Callable[[list[str]], list[str]]:
+    def edit(lines: list[str]) -> list[str]:
+        head = json.loads(lines[0])
+        lines[0] = header_line(head["robot"], **sigmas)
+        return lines
+
+    return edit
+
+
+def _append(*records: str) -> Callable[[list[str]], list[str]]:
+    return lambda lines: [*lines, *records]
+
+
+REFUSED = [
+    # (edit, line, rule): values the arithmetic cannot carry, and a sensor without noise
+    (_append('{"type": "odom", "t": 1e300, "v": 0.1, "w": 0.0}'), 301, '"t" is beyond 1e15'),
+    (_set("landmark", "range", 1e300), None, '"range" is over 50000000.0'),
+    (_set("odom", "v", -1e300), None, '"v" is beyond 1e15'),
+    (_set("odom", "w", 1e16), None, '"w" is beyond 1e15'),
+    (_noise(sigma_range=1e300, sigma_bearing=1e300), 1, '"sensor.sigma_range" is beyond'),
+    (_noise(sigma_v=1e300), 1, '"motion.sigma_v" is beyond 1e15'),
+    (_noise(sigma_range=0.0), 1, '"sensor.sigma_range" is below 1e-15 (a sensor without'),
+    (_noise(sigma_bearing=0.0), 1, '"sensor.sigma_bearing" is below 1e-15'),
+    (_noise(sigma_range=1e-300), 1, '"sensor.sigma_range" is below 1e-15'),
+    (_noise(sigma_range=1e6), 1, '"sensor.sigma_range" is over 1e7 times sigma_bearing'),
+    (_set("landmark", "range", 1e9), None, '"range" is over 50000000.0, 1e7 times'),
+    (_set("robot", "range", 1e9, nth=1), None, '"range" is over 50000000.0, 1e7 times'),
+]
+
+
+@pytest.mark.parametrize("case", REFUSED)
+def test_validate_and_run_refuse_what_the_arithmetic_cannot_carry(
+    small_logs: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    case: tuple[Callable[[list[str]], list[str]], int | None, str],
+) -> None:
+    edit, line, rule = case
+    logs = _pair(small_logs, tmp_path / "logs", edit)
+    bad = logs / "robot-1.jsonl"
+    assert main(["validate", str(bad)]) == 1
+    err = capsys.readouterr().err
+    where = f"{bad}:{line}: " if line else f"{bad}:"
+    assert f"error: {where}" in err
+    assert rule in err
+    first = err.splitlines()[0]
+    out = tmp_path / "out"
+    assert main(["run", str(logs), "--out", str(out), "--runner", "inline"]) == 1
+    run_err = capsys.readouterr().err
+    assert first in run_err  # the same line, naming the user's file, before any job
+    assert "Traceback" not in run_err
+    assert not out.exists()
+
+
+ACCEPTED = [
+    # at the limits: a map, every number finite
+    _append('{"type": "odom", "t": 1e15, "v": 0.1, "w": 0.0}'),
+    _append(
+        '{"type": "odom", "t": 1e5, "v": 0.1, "w": 0.0}',
+        '{"type": "landmark", "t": 1e5, "sig": 26, "range": 3.0, "bearing": 0.1}',
+    ),
+    _set("odom", "v", 1e15),
+    _set("odom", "w", -1e15),
+    _set("landmark", "bearing", 1e300),
+    _noise(sigma_v=1e15, sigma_w=1e15),
+    _noise(sigma_v=0.0, sigma_w=0.0),
+    _noise(sigma_range=1e15, sigma_bearing=1e15),  # rendezvous: singular pairs, RANSAC
+    _noise(sigma_range=1e-15, sigma_bearing=1e-15),  # the proposal's pivots left to rounding
+]
+
+
+@pytest.mark.parametrize("edit", ACCEPTED)
+def test_what_validate_accepts_run_maps(
+    small_logs: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    edit: Callable[[list[str]], list[str]],
+) -> None:
+    logs = _pair(small_logs, tmp_path / "logs", edit)
+    assert main(["validate", str(logs / "robot-1.jsonl")]) == 0
+    out = tmp_path / "out"
+    args = ["--particles", "4", "--tasks-per-robot", "2", "--runner", "inline"]
+    assert main(["run", str(logs), "--out", str(out), *args]) == 0
+    text = (out / "global_map.json").read_text()
+    assert "NaN" not in text
+    assert "Infinity" not in text
+    assert json.loads(text)["robots"]["1"]["method"] == "master"
+
+
+def test_what_the_arithmetic_still_cannot_carry_is_a_filter_error() -> None:
+    # a landmark at range 0, twice from the same pose: its bearing Jacobian is 0 / 0. The
+    # filter says so in one line (a CcslamError), not by numpy warnings on the way
+    log = make_log([0.0], [0.0], [0.0], lm=[(0.0, 1, 0.0, 0.0), (1.0, 1, 0.0, 0.0)])
+    with pytest.raises(FilterError, match=r"t=1.0: importance weights .* are nan"):
+        run_island(log, 4, np.random.default_rng(0))
