@@ -20,9 +20,12 @@ RUN = ["--particles", "4", "--tasks-per-robot", "2", "--runner", "inline"]
 LANDMARKS = np.array([[3.0, 2.0], [5.0, -1.0], [8.0, 3.0], [2.0, -3.0], [6.0, 4.0]])
 
 
-def _sightings(pose: np.ndarray, t: float, sigs: range | list[int]) -> list[tuple]:
+Sighting = tuple[float, int, float, float]
+
+
+def _sightings(pose: np.ndarray, t: float, sigs: range | list[int]) -> list[Sighting]:
     """Noise-free sightings of ``LANDMARKS[sigs]`` from ``pose`` (x, y, theta) at ``t``."""
-    out = []
+    out: list[Sighting] = []
     for s in sigs:
         d = LANDMARKS[s] - pose[:2]
         out.append((t, s, float(np.hypot(*d)), float(math.atan2(d[1], d[0]) - pose[2])))
