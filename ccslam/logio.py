@@ -54,8 +54,8 @@ from ccslam.loglimits import (
     MAGNITUDE_MAX,
     Own,
     header_noise,
+    log_breach,
     magnitude_rule,
-    noise_rule,
     range_rule,
 )
 from ccslam.outputs import atomic_write
@@ -429,20 +429,14 @@ def _check_writable(log: RobotLog, dest: str) -> None:
     bad = np.flatnonzero((other < 1) | (other == log.header.robot))
     if bad.size:
         raise _error(where, "rb_other is not another robot's id", f"[{bad[0]}] {other[bad[0]]}")
+    breach = log_breach(log)  # the reader's limits (ccslam.loglimits)
+    if breach is not None:
+        raise _error(where, breach)
 
 
 def _check_writable_header(h: LogHeader, where: str) -> None:
     if isinstance(h.robot, bool) or not isinstance(h.robot, int | np.integer) or h.robot < 1:
         raise _error(where, "header robot is not an integer >= 1", repr(h.robot))
-    for name, sigma in (
-        ("sigma_v", h.motion.sigma_v),
-        ("sigma_w", h.motion.sigma_w),
-        ("sigma_range", h.sensor.sigma_range),
-        ("sigma_bearing", h.sensor.sigma_bearing),
-    ):
-        rule = noise_rule("motion" if name in ("sigma_v", "sigma_w") else "sensor", sigma)
-        if rule is not None:
-            raise _error(where, f"header {name} {rule}", repr(sigma))
     clash = sorted(HEADER_KEYS & set(h.extra))
     if clash:
         raise _error(where, "header extra keys clash with the format's keys", ", ".join(clash))

@@ -38,9 +38,11 @@ import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, TypeVar
 
+import numpy as np
+
 from ccslam.errors import CcslamError
 from ccslam.fields import Reader
-from ccslam.records import LogHeader
+from ccslam.records import LogHeader, RobotLog
 
 E = TypeVar("E", bound=CcslamError)
 NOISE_KEYS = {"motion": ("sigma_v", "sigma_w"), "sensor": ("sigma_range", "sigma_bearing")}
@@ -136,3 +138,34 @@ class Own(NamedTuple):
     def of(cls, header: LogHeader) -> Own:
         s = header.sensor
         return cls(header.robot, range_max(s.sigma_range, s.sigma_bearing))
+
+
+def log_breach(log: RobotLog) -> str | None:
+    """The first limit an in-memory log breaks (what the reader would refuse), or ``None``.
+
+    For the writer, which refuses to write a log it could not read back: the header's
+    sigmas, then every time, velocity, turn rate and range (``(N,)`` columns), worded
+    ``column rule ([index] value)``.
+    """
+    m, s = log.header.motion, log.header.sensor
+    for group, name, sigma in (
+        ("motion", "sigma_v", m.sigma_v),
+        ("motion", "sigma_w", m.sigma_w),
+        ("sensor", "sigma_range", s.sigma_range),
+        ("sensor", "sigma_bearing", s.sigma_bearing),
+    ):
+        rule = noise_rule(group, sigma)
+        if rule is not None:
+            return f"header {name} {rule} ({sigma!r})"
+    rule = sensor_rule(s.sigma_range, s.sigma_bearing)
+    if rule is not None:
+        return f"header sigma_range {rule} ({s.sigma_range!r})"
+    r_max = range_max(s.sigma_range, s.sigma_bearing)
+    for name in ("odom_t", "odom_v", "odom_w", "lm_t", "rb_t", "lm_range", "rb_range"):
+        column = np.asarray(getattr(log, name), dtype=np.float64)
+        limit = r_max if name.endswith("range") else MAGNITUDE_MAX
+        bad = np.flatnonzero(np.abs(column) > limit)
+        if bad.size:
+            rule = range_rule(limit) if name.endswith("range") else MAGNITUDE_RULE
+            return f"{name} {rule} ([{bad[0]}] {float(column[bad[0]])!r})"
+    return None

@@ -16,8 +16,10 @@ import pytest
 from _edgelogs import header_line, make_log, write_lines
 
 from ccslam.cli import main
-from ccslam.errors import FilterError
+from ccslam.errors import FilterError, LogFormatError
 from ccslam.fastslam2 import run_island
+from ccslam.logio import write_log
+from ccslam.records import RobotLog
 from ccslam.schedule import build_schedule
 
 
@@ -181,3 +183,18 @@ def test_what_the_arithmetic_still_cannot_carry_is_a_filter_error() -> None:
     log = make_log([0.0], [0.0], [0.0], lm=[(0.0, 1, 0.0, 0.0), (1.0, 1, 0.0, 0.0)])
     with pytest.raises(FilterError, match=r"t=1.0: importance weights .* are nan"):
         run_island(log, 4, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize(
+    ("log", "rule"),
+    [
+        (make_log([0.0, 1e300], [0.0, 0.0], [0.0, 0.0]), "odom_t is beyond 1e15"),
+        (make_log(lm=[(0.0, 1, 1e9, 0.0)]), "lm_range is over 50000000.0"),
+        (make_log([0.0], [0.0], [0.0], sigmas=(0.05, 0.02, 0.0, 0.02)), "sigma_range is below"),
+        (make_log([0.0], [0.0], [0.0], sigmas=(0.05, 0.02, 1e6, 0.02)), "over 1e7 times"),
+    ],
+)
+def test_the_writer_refuses_what_the_reader_would(tmp_path: Path, log: RobotLog, rule: str) -> None:
+    with pytest.raises(LogFormatError, match=rule):
+        write_log(tmp_path / "x.jsonl", log)
+    assert not (tmp_path / "x.jsonl").exists()
