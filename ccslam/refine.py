@@ -198,7 +198,10 @@ def _odometry(problem: FactorProblem, layout: _Layout, x: Mapping[int, FloatArra
         jac[:, 0, 3], jac[:, 0, 4] = c, s
         jac[:, 1, 3], jac[:, 1, 4] = -s, c
         jac[:, 2, 2], jac[:, 2, 5] = -1.0, 1.0
-        linv = np.linalg.inv(np.linalg.cholesky(ch.cov))  # whitening: L^-1 e
+        try:
+            linv = np.linalg.inv(np.linalg.cholesky(ch.cov))  # whitening: L^-1 e
+        except np.linalg.LinAlgError as exc:  # a covariance beyond float64 (extreme sigmas)
+            raise RefineError(f"refine: robot {r}'s odometry covariance: {exc}") from exc
         es.append(np.einsum("fab,fb->fa", linv, e))
         jacs.append(np.einsum("fab,fbc->fac", linv, jac))
         k = np.arange(e.shape[0])

@@ -112,9 +112,10 @@ def test_bearings_at_exactly_plus_and_minus_pi(
     log = make_log(np.arange(0.0, 3.0, 0.1), np.zeros(30), np.zeros(30), lm)
     _, gmap = _run(tmp_path, capsys, log)
     means = np.array([m["mean"] for m in gmap["landmarks"]])
-    # +pi and -pi are one bearing: the same landmark estimate, behind the robot (its
-    # heading drifts a little with the turn-rate noise while it stands)
-    assert np.array_equal(means[0], means[1])
+    # +pi and -pi are one bearing: the same landmark estimate (to rounding: the least
+    # squares solve the two as different unknowns), behind the robot (its heading drifts a
+    # little with the turn-rate noise while it stands)
+    np.testing.assert_allclose(means[0], means[1], rtol=0.0, atol=1e-12)
     assert np.allclose(means[0], [-2.0, 0.0], atol=0.05)
 
 

@@ -122,7 +122,9 @@ def test_job2_on_small_4robots_skips_nothing_and_gives_what_every_pair_gives(
     tmp_path: Path, small_logs: Path
 ) -> None:
     parts, args = _job1_output(tmp_path, small_logs, particles=1)
-    ((_, doc),), counters = run_job_counters(GlobalMapJob, ["--master", "1", *args])
+    # --refine local: no logs reach this job, so it merges only (as the pair skipping has it)
+    job_args = ["--master", "1", "--refine", "local", *args]
+    ((_, doc),), counters = run_job_counters(GlobalMapJob, job_args)
     # every pair of the built-in default world shares signatures or sightings: all 9 tried
     assert counters["alignments"] == 9
     assert counters.get("pairs skipped", 0) == 0
