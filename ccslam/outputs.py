@@ -139,6 +139,39 @@ def _new_folder(out: Path, kind: str) -> Path:
     raise OutputError(f"{out.parent}: no free temporary name for {out.name}")
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale(out: Path) -> list[Path]:
+    """Remove what an interrupted command left beside ``out``: its ``.NAME.PID.N.partial``
+    folders, and its ``.NAME.PID.N.old`` ones when ``out`` is back in place, whose process
+    ``PID`` is gone (a ``kill -9``, a power cut). A folder of a process that still runs is
+    left alone, and so is an ``.old`` one while ``out`` is missing (it is the previous
+    output, half swapped). Returns what was removed.
+    """
+    removed = []
+    prefix = f".{out.name}."
+    with contextlib.suppress(OSError):
+        for entry in out.parent.iterdir():
+            parts = entry.name[len(prefix) :].split(".")
+            if not entry.name.startswith(prefix) or len(parts) != 3:
+                continue
+            pid, n, kind = parts
+            kinds = ("partial", "old") if out.is_dir() else ("partial",)
+            ours = pid.isdigit() and n.isdigit() and kind in kinds
+            if ours and entry.is_dir() and not entry.is_symlink() and not _pid_alive(int(pid)):
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry)
+    return removed
+
+
 def _is_within(path: Path, folder: Path) -> bool:
     return path == folder or folder in path.parents
 
@@ -195,20 +228,30 @@ class OutputDir:
         self.out, self.command, self.force, self.inputs = Path(out), command, force, inputs
 
     def check(self) -> None:
-        """Everything :meth:`__enter__` checks, for a caller that wants to fail early."""
+        """Everything :meth:`__enter__` checks, for a caller that wants to fail early.
+
+        ``out`` must name a new folder (not ``.`` or ``..``), whose nearest existing
+        ancestor is a folder this process may write in; an existing ``out`` is refused
+        without ``force`` and with it replaced only as :func:`check_replaceable` allows.
+        """
         out = self.out
+        if out.name in ("", ".", ".."):
+            raise OutputError(f"{out}: name a new folder (not . or ..)")
         if out.exists() or out.is_symlink():
             if not self.force:
                 raise OutputError(f"{out}: already exists (use --force to replace it)")
             check_replaceable(out, self.inputs)
-        parent = out.parent
-        if out.name in ("", ".", ".."):
-            raise OutputError(f"{out}: name a new folder (not . or ..)")
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"{parent}: is not a folder, so {out.name} cannot be made in it")
+        ancestor = out.parent
+        while not (ancestor.exists() or ancestor.is_symlink()) and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            raise OutputError(f"{ancestor}: is not a folder, so {out} cannot be made in it")
+        if not os.access(ancestor, os.W_OK | os.X_OK):
+            raise OutputError(f"{ancestor}: not writable, so {out} cannot be made in it")
 
     def __enter__(self) -> Path:
         self.check()
+        remove_stale(self.out)
         try:
             self.out.parent.mkdir(parents=True, exist_ok=True)
             self.tmp = _new_folder(self.out, "partial")
