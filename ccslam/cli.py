@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
+import os
+import signal
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -20,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ccslam import __version__, defaults
-from ccslam.errors import CcslamError, PipelineError
+from ccslam.errors import CcslamError, PipelineError, UsageError
+from ccslam.options import finite_float_at_least, int_at_least
 from ccslam.outputs import OutputDir, add_to_marker
 from ccslam.records import RobotLog
 
@@ -66,12 +70,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seconds(x: float, decimals: int) -> str:
+    """``x`` with ``decimals`` decimals, or in 6 significant digits when it is that large."""
+    return f"{x:.{decimals}f}" if abs(x) < 1e7 else f"{x:.6g}"
+
+
 def _summary_line(name: str, robot_log: RobotLog) -> str:
     span = robot_log.time_span()
     when = (
         "no records"
         if span is None
-        else (f"t {span[0]:.3f} .. {span[1]:.3f} s ({span[1] - span[0]:.1f} s)")
+        else (
+            f"t {_seconds(span[0], 3)} .. {_seconds(span[1], 3)} s "
+            f"({_seconds(span[1] - span[0], 1)} s)"
+        )
     )
     seen = np.unique(robot_log.lm_sig)
     met = np.unique(robot_log.rb_other)
@@ -84,12 +96,20 @@ def _summary_line(name: str, robot_log: RobotLog) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from ccslam.driver import claim_robot
+    from ccslam.driver import claim_robot, log_files
     from ccslam.logio import read_log
 
     bad = 0
     owners: dict[int, str] = {}
-    for name in args.logs:
+    names: list[str] = []
+    for given in args.logs:
+        try:
+            names += [str(f) for f in log_files(given)]
+        except PipelineError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            bad += 1
+    total = len(names) + bad
+    for name in names:
         try:
             robot_log = read_log(name)
         except CcslamError as exc:
@@ -108,7 +128,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             continue
         print(_summary_line(name, robot_log))
     if bad:
-        print(f"{bad} of {len(args.logs)} logs invalid", file=sys.stderr)
+        print(f"{bad} of {total} logs invalid", file=sys.stderr)
         return 1
     return 0
 
@@ -117,7 +137,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ccslam.driver import RunConfig, run_pipeline, write_outputs
     from ccslam.logio import write_log
     from ccslam.mapio import write_truth
+    from ccslam.options import check_mrjob_confs
 
+    if args.particles % args.tasks_per_robot:
+        raise UsageError(
+            f"--particles ({args.particles}) must be a multiple of "
+            f"--tasks-per-robot ({args.tasks_per_robot})"
+        )
+    check_mrjob_confs(args.conf or (), args.runner)
     out = Path(args.out)
     inputs = [Path(p) for p in (*args.logs, *(args.conf or ())) if "://" not in p]
     outdir = OutputDir(out, "run", force=args.force, inputs=inputs)
@@ -155,8 +182,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             conf_paths=tuple(args.conf or ()),
         )
         result = run_pipeline(cfg, work)
+        # a simulated run's logs were in ``work``, gone with it: run.json names the scenario
+        recorded = cfg if scenario_name is None else dataclasses.replace(cfg, logs=())
         with outdir as tmp:
-            write_outputs(tmp, cfg, result, scenario=scenario_name)
+            write_outputs(tmp, recorded, result, scenario=scenario_name)
             if truth is not None:
                 write_truth(tmp / "truth.json", truth)
     _print_run_summary(out, result)
@@ -314,7 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("validate", help="check sensor logs against the ccslam-log format")
-    p.add_argument("logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs")
+    p.add_argument(
+        "logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs, or folders of them"
+    )
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("plot", help="draw a run's global map (and its truth) to a PNG")
@@ -349,34 +380,34 @@ def _add_run(sub: Any) -> None:
     )
     p.add_argument(
         "--master",
-        type=int,
+        type=int_at_least(1),
         metavar="ID",
         help="robot whose frame is the global frame (default: lowest id)",
     )
     p.add_argument(
         "--particles",
-        type=int,
+        type=int_at_least(1),
         default=defaults.PARTICLES,
         metavar="P",
         help=f"particles per robot (default: {defaults.PARTICLES})",
     )
     p.add_argument(
         "--tasks-per-robot",
-        type=int,
+        type=int_at_least(1),
         default=defaults.TASKS_PER_ROBOT,
         metavar="M",
         help=f"map tasks per robot; each runs P/M particles (default: {defaults.TASKS_PER_ROBOT})",
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=int_at_least(0),
         default=defaults.SEED,
         metavar="S",
         help=f"run seed (default: {defaults.SEED})",
     )
     p.add_argument(
         "--overlap-threshold",
-        type=int,
+        type=int_at_least(0),
         default=defaults.OVERLAP_THRESHOLD,
         metavar="N",
         help=f"shared landmarks above which RANSAC aligns (default: {defaults.OVERLAP_THRESHOLD})",
@@ -412,18 +443,70 @@ def _add_import_mrclam(sub: Any) -> None:
     )
     p.add_argument(
         "--start",
-        type=float,
+        type=finite_float_at_least(0.0),
         default=0.0,
         metavar="SECONDS",
         help="skip this long after the dataset's first timestamp (default: 0)",
     )
     p.add_argument(
         "--duration",
-        type=float,
+        type=finite_float_at_least(0.0, strict=True),
         metavar="SECONDS",
         help="import this long from --start (default: to the end)",
     )
     p.set_defaults(func=_cmd_import_mrclam)
+
+
+# ------------------------------------------------------------------- signals
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``with`` and ``finally`` cleans up."""
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux ``/proc``; none where there is no ``/proc``)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        kids = children.get(todo.pop(), [])
+        found += kids
+        todo += kids
+    return found
+
+
+class _Signals:
+    """SIGINT and SIGTERM while a command runs: the command's process stops its task
+    processes and unwinds (exit 130 or 143, one line); a process that mrjob's local
+    runner forked from it dies of the signal at once, without a traceback."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.stopping = False
+
+    def __enter__(self) -> None:
+        self.old = {n: signal.signal(n, self._on_signal) for n in (signal.SIGINT, signal.SIGTERM)}
+
+    def __exit__(self, *exc: object) -> None:
+        for n, handler in self.old.items():
+            signal.signal(n, handler)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if os.getpid() != self.pid:  # a worker of mrjob's local runner
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        if self.stopping:  # a second signal: let the first one's cleanup finish
+            return
+        self.stopping = True
+        for child in _descendants(self.pid):
+            with contextlib.suppress(OSError):
+                os.kill(child, signal.SIGTERM)
+        raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -436,10 +519,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        code: int = args.func(args)
+        with _Signals():
+            code: int = args.func(args)
+    except UsageError as exc:
+        print(f"ccslam {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except CcslamError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except _Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -15,6 +15,7 @@ all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -30,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from ccslam import __version__, defaults
-from ccslam.errors import PipelineError
+from ccslam.errors import PipelineError, UsageError
 from ccslam.logio import read_log, read_log_stream
 from ccslam.mapio import (
     candidate_from_dict,
@@ -38,8 +39,9 @@ from ccslam.mapio import (
     write_global_map,
     write_local_map,
 )
+from ccslam.options import LogSize, check_memory, check_mrjob_confs, machine_memory_bytes
 from ccslam.outputs import write_bytes
-from ccslam.pipeline import STATUS_DONE, job2_lines, manifest_lines
+from ccslam.pipeline import FAIL_FIRST_ATTEMPT, STATUS_DONE, job2_lines, manifest_lines
 from ccslam.progress import TaskProgress
 from ccslam.records import GlobalMap, LocalMap
 
@@ -92,6 +94,7 @@ class _Log:
     robot: int
     uri: str
     task_name: str  # its name in a task's working folder
+    size: LogSize
 
 
 def _is_uri(path: str) -> bool:
@@ -146,24 +149,36 @@ def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]
     for p in paths:
         if _is_uri(p):
             found.extend(_read_uri_logs(p, hadoop_bin))
-            continue
-        path = Path(p)
-        if path.is_dir():
-            files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
-            if not files:
-                raise PipelineError(f"{p}: folder holds no *.jsonl or *.jsonl.gz log")
-            found.extend((str(f), read_log(f)) for f in files)
-        elif path.exists():
-            found.append((p, read_log(path)))
         else:
-            raise PipelineError(f"{p}: no such log file or folder")
+            found.extend((str(f), read_log(f)) for f in log_files(p))
     owners: dict[int, str] = {}
+    sizes: dict[int, LogSize] = {}
     for uri, robot_log in found:
         claim_robot(owners, robot_log.robot, uri)
+        sizes[robot_log.robot] = LogSize.of(uri, robot_log)
     return [
-        _Log(rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}")
+        _Log(rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}", sizes[rid])
         for rid, uri in sorted(owners.items())
     ]
+
+
+def log_files(given: str) -> list[Path]:
+    """The log file ``given`` names, or the ``*.jsonl`` / ``*.jsonl.gz`` logs of the folder.
+
+    Raises
+    ------
+    PipelineError
+        When ``given`` does not exist or is a folder with no log.
+    """
+    path = Path(given)
+    if path.is_dir():
+        files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
+        if not files:
+            raise PipelineError(f"{given}: folder holds no *.jsonl or *.jsonl.gz log")
+        return files
+    if not path.exists():
+        raise PipelineError(f"{given}: no such log file or folder")
+    return [path]
 
 
 def claim_robot(owners: dict[int, str], robot: int, uri: str) -> None:
@@ -220,7 +235,8 @@ def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
     those itself. The library always travels as a zip on ``py_files``: a task's job
     script is a symlink into YARN's file cache, so its folder is not importable.
     """
-    args = ["-r", cfg.runner]
+    # a failed job's temporary files hold copies of the logs: removed like a finished job's
+    args = ["-r", cfg.runner, "--cleanup-on-failure", "TMP"]
     for c in cfg.conf_paths:
         args += ["-c", c]
     if cfg.runner != "inline":
@@ -234,6 +250,9 @@ def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
             if jar:
                 args += ["--hadoop-streaming-jar", jar]
         args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam"]
+    failing = os.environ.get(FAIL_FIRST_ATTEMPT)
+    if failing:  # the test switch reaches Hadoop's tasks only through the job's environment
+        args += ["--cmdenv", f"{FAIL_FIRST_ATTEMPT}={failing}"]
     return args + list(cfg.extra_args)
 
 
@@ -252,7 +271,37 @@ def _run_runner(runner: Any, what: str, runner_name: str) -> None:
         runner.run()
     except (StepFailedException, OSError, subprocess.CalledProcessError) as exc:
         hint = " (is the cluster up? hadoop/cluster status)" if runner_name == "hadoop" else ""
-        raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {exc}") from exc
+        cause = _task_error(runner) if runner_name == "local" else None
+        why = f"a task failed: {cause}" if cause else str(exc)
+        raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {why}") from exc
+
+
+def _task_error(runner: Any) -> str | None:
+    """The ccslam error a failed task of mrjob's local runner ended with, if one did.
+
+    Each task's stderr is a file in the runner's temporary folder,
+    ``step/STEP/TYPE/TASK/stderr``; a ccslam error ends it as ``ccslam.errors.NAME: text``.
+    """
+    tmp = Path(runner._get_local_tmp_dir())  # mrjob 0.7.4's sim runner layout
+    for stderr in sorted(tmp.glob("step/*/*/*/stderr")):
+        with contextlib.suppress(OSError, UnicodeDecodeError):
+            for line in reversed(stderr.read_text().splitlines()):
+                if line.startswith("ccslam.errors.") and ": " in line:
+                    return line.split(": ", 1)[1]
+    return None
+
+
+@contextlib.contextmanager
+def _make_runner(job: Any, runner_name: str) -> Iterator[Any]:
+    """``job.make_runner()``; on the local runner, the lock file that mrjob's task wrapper
+    script makes in ``/tmp`` (``wrapper.lock.JOB_KEY``, a name it fixes) goes with it."""
+    with job.make_runner() as runner:
+        try:
+            yield runner
+        finally:
+            if runner_name == "local":
+                with contextlib.suppress(OSError):
+                    os.unlink(f"/tmp/wrapper.lock.{runner.get_job_key()}")
 
 
 def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> JobReport:
@@ -295,14 +344,23 @@ class _Plan:
 def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     """Check the logs and the options, write both jobs' inputs into ``workdir``."""
     if cfg.runner not in RUNNERS:
-        raise PipelineError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+        raise UsageError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+    check_mrjob_confs(cfg.conf_paths, cfg.runner)
     logs = find_logs(cfg.logs, hadoop_binaries()[0] if cfg.runner == "hadoop" else None)
     if not logs:
         raise PipelineError("no logs given")
     robots = [lg.robot for lg in logs]
     master = robots[0] if cfg.master is None else cfg.master
     if master not in robots:
-        raise PipelineError(f"--master {master} is not among the logs' robots {robots}")
+        raise UsageError(f"--master {master} is not among the logs' robots {robots}")
+    _check_shippable([lg.uri for lg in logs if _is_uri(lg.uri)] + [str(workdir)])
+    if cfg.runner != "hadoop":  # on Hadoop a map task's memory is the cluster's to give
+        check_memory(
+            [lg.size for lg in logs],
+            particles=cfg.particles,
+            tasks_per_robot=cfg.tasks_per_robot,
+            memory_bytes=machine_memory_bytes(),
+        )
     lines = manifest_lines(
         {lg.robot: lg.task_name for lg in logs},
         particles=cfg.particles,
@@ -313,6 +371,41 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     write_bytes(job2_input, ("\n".join(job2_lines(robots, master)) + "\n").encode())
     base = [*_runner_args(cfg, build_library_zip(workdir)), "--seed", str(cfg.seed)]
     return _Plan(tuple(logs), master, manifest, job2_input, len(lines), tuple(base))
+
+
+#: what mrjob cannot carry in a path it ships (``--files PATH#NAME``, comma-separated lists)
+_UNSHIPPABLE = "#,"
+
+
+def _check_shippable(paths: Sequence[str]) -> None:
+    """Refuse a URI or the scratch folder whose path mrjob cannot ship, naming it.
+
+    (A local log is shipped through a link of a plain name, so its path may hold anything.)
+    """
+    for path in paths:
+        bad = sorted({c for c in path if c in _UNSHIPPABLE})
+        if bad:
+            what = "the scratch folder (from TMPDIR)" if not _is_uri(path) else "the log"
+            raise PipelineError(
+                f"{path}: {what} holds {' and '.join(repr(c) for c in bad)}, which mrjob "
+                "cannot carry in a path it ships to the tasks; rename or move it"
+            )
+
+
+def _ship_names(logs: Sequence[_Log], workdir: Path) -> list[str]:
+    """mrjob ``--files`` switches for the logs: a URI as it is, a local log through a
+    link of a plain name in ``workdir`` (so that any character of its path is carried)."""
+    links = workdir / "shipped"
+    links.mkdir(exist_ok=True)
+    files: list[str] = []
+    for lg in logs:
+        uri = lg.uri
+        if not _is_uri(uri):
+            link = links / lg.task_name
+            link.symlink_to(os.path.abspath(uri))
+            uri = str(link)
+        files += ["--files", f"{uri}#{lg.task_name}"]
+    return files
 
 
 def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, LocalMap]:
@@ -339,10 +432,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
     plan = _plan(cfg, workdir)
     n = len(plan.robots)
     # ---- job 1: local maps; the logs reach the tasks by mrjob's file shipping
-    files: list[str] = []
-    for lg in plan.logs:
-        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
-        files += ["--files", f"{uri}#{lg.task_name}"]
+    files = _ship_names(plan.logs, workdir)
     reduces = ["--jobconf", f"mapreduce.job.reduces={n}"]
     job1 = LocalMapsJob([*plan.base, *files, *reduces, str(plan.manifest)])
     per_task = cfg.particles // cfg.tasks_per_robot
@@ -351,7 +441,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         *(n, cfg.tasks_per_robot, per_task, "" if per_task == 1 else "s", cfg.runner),
     )
     t0 = time.perf_counter()
-    with job1.make_runner() as runner1:
+    with _make_runner(job1, cfg.runner) as runner1:
         local_maps = _run_job1(cfg, plan, job1, runner1)
         report1 = _report("local_maps", time.perf_counter() - t0, runner1, plan.tasks, n)
         log.info(
@@ -367,7 +457,7 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         job2 = GlobalMapJob([*plan.base, *options, *side, str(plan.job2_input)])
         log.info("job 2/2 global map: %d followers to align to master robot %d", n - 1, plan.master)
         t0 = time.perf_counter()
-        with job2.make_runner() as runner2:
+        with _make_runner(job2, cfg.runner) as runner2:
             _run_runner(runner2, "job 2 (global map)", cfg.runner)
             docs = [doc for _, doc in job2.parse_output(runner2.cat_output())]
             if len(docs) != 1:

@@ -24,6 +24,10 @@ class AlignmentError(CcslamError):
     """Maps cannot be aligned or merged as asked."""
 
 
+class UsageError(CcslamError):
+    """An option of the command line has a value ccslam cannot use (exit code 2)."""
+
+
 class PipelineError(CcslamError):
     """A run of the two jobs cannot start or did not finish."""
 

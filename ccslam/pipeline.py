@@ -127,6 +127,40 @@ def parse_manifest_line(line: str) -> ManifestEntry:
     )
 
 
+#: the test switch that makes the first attempt of chosen map tasks of job 1 fail
+FAIL_FIRST_ATTEMPT = "CCSLAM_FAIL_FIRST_ATTEMPT"
+
+
+def injected_failure(spec: str | None, entry: ManifestEntry, attempt_id: str | None) -> str | None:
+    """Why this attempt of ``entry``'s map task must fail, under the test switch; else None.
+
+    ``spec`` is the value of ``CCSLAM_FAIL_FIRST_ATTEMPT`` (off when unset or empty):
+    manifest tasks as ``ROBOT/TASK`` separated by commas, e.g. ``2/0,3/5``. The first
+    attempt of each (Hadoop's ``mapreduce.task.attempt.id`` ending in ``_0``; mrjob's
+    inline and local runners make only that one) fails; a retried attempt runs as usual.
+
+    Raises
+    ------
+    PipelineError
+        When ``spec`` is not of that form.
+    """
+    if not spec:
+        return None
+    chosen = set()
+    for item in spec.split(","):
+        robot, _, task = item.strip().partition("/")
+        if not (robot.isdigit() and task.isdigit()):
+            raise PipelineError(f"{FAIL_FIRST_ATTEMPT}={spec!r}: expected ROBOT/TASK,... (2/0,3/5)")
+        chosen.add((int(robot), int(task)))
+    attempt = (attempt_id or "_0").rsplit("_", 1)[-1]
+    if (entry.robot, entry.task) not in chosen or attempt != "0":
+        return None
+    return (
+        f"{FAIL_FIRST_ATTEMPT}: map task robot {entry.robot} task {entry.task} made to fail "
+        f"on its first attempt ({attempt_id or 'no attempt id'})"
+    )
+
+
 #: the stream numbers of an island (:func:`island_streams`)
 STREAM_MOTION = 0
 STREAM_RESAMPLING = 1

@@ -6,6 +6,7 @@ alignments; one reducer places every robot and merges the maps.
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -91,4 +92,6 @@ class GlobalMapJob(MRJob):
 
 
 if __name__ == "__main__":
+    # Ctrl-C reaches every task of the local runner: end the task without a traceback
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     GlobalMapJob.run()

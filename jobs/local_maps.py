@@ -12,21 +12,27 @@ Run through ``ccslam run`` (which writes the manifest and ships the logs); by ha
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Iterable, Iterator
 from typing import Any
 
+from mrjob.compat import jobconf_from_env
 from mrjob.job import MRJob
 from mrjob.protocol import RawValueProtocol, StandardJSONProtocol
 
 from ccslam import defaults
+from ccslam.errors import PipelineError
 from ccslam.logio import read_log
 from ccslam.mapio import candidate_from_dict, candidate_to_dict
 from ccslam.pipeline import (
+    FAIL_FIRST_ATTEMPT,
     STATUS_DONE,
     ManifestEntry,
     best_candidate,
     better_candidate,
+    injected_failure,
     parse_manifest_line,
     peak_rss_bucket,
     peak_rss_kb,
@@ -64,6 +70,10 @@ class LocalMapsJob(MRJob):
         if not line.strip():
             return
         entry = parse_manifest_line(line)
+        attempt = jobconf_from_env("mapreduce.task.attempt.id", None)
+        failure = injected_failure(os.environ.get(FAIL_FIRST_ATTEMPT), entry, attempt)
+        if failure is not None:
+            raise PipelineError(failure)
         if entry.log not in self._logs:
             self._logs[entry.log] = log = read_log(entry.log)
             records = log.odom_t.size + log.lm_t.size + log.rb_t.size
@@ -102,4 +112,6 @@ class LocalMapsJob(MRJob):
 
 
 if __name__ == "__main__":
+    # Ctrl-C reaches every task of the local runner: end the task without a traceback
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     LocalMapsJob.run()

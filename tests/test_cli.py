@@ -132,7 +132,7 @@ def test_run_refuses_an_existing_out_and_a_bad_split(
             "3",
         ]
     )
-    assert code == 1
+    assert code == 2  # a usage error
     assert "multiple of" in capsys.readouterr().err
     assert not (tmp_path / "o2").exists()
 
