@@ -3,7 +3,9 @@
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
-(bad input, failed run), 2 a usage error (argparse).
+(bad input, failed run), 2 a usage error (argparse, or a
+:class:`~ccslam.errors.UsageError`: an option's value ccslam cannot use), 130 SIGINT
+(Ctrl-C), 143 SIGTERM; each error is one line on stderr.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 from ccslam import __version__, defaults
 from ccslam.errors import CcslamError, PipelineError, UsageError
 from ccslam.options import finite_float_at_least, int_at_least
-from ccslam.outputs import OutputDir, add_to_marker
+from ccslam.outputs import OutputDir, add_to_marker, check_file_target
 from ccslam.records import RobotLog
 
 if TYPE_CHECKING:
@@ -260,6 +262,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     truth_path = Path(args.truth) if args.truth else run_dir / "truth.json"
     truth = read_truth(truth_path) if truth_path.exists() else None
     png = Path(args.out) if args.out else run_dir / "global_map.png"
+    check_file_target(png)
+    if png.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise UsageError(f"--out {png}: name a .png, .pdf or .svg file")
     plot_global_map(global_map, png, truth=truth)
     if png.resolve().parent == run_dir.resolve():
         add_to_marker(run_dir, [png.name])

@@ -75,6 +75,22 @@ def write_bytes(path: PathLike, data: bytes) -> None:
         fh.write(data)
 
 
+def check_file_target(path: Path) -> None:
+    """Refuse, with one line, a file to write that :func:`atomic_write` could not write.
+
+    ``path`` may be a new file or an existing one (replaced), never a folder; its folder
+    must exist and be writable by this process.
+    """
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; name a file to write")
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "no such folder"
+        raise OutputError(f"{folder}: {what}, so {path.name} cannot be written in it")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{folder}: not writable, so {path.name} cannot be written in it")
+
+
 # ------------------------------------------------------------------ output folders
 
 #: the file every output folder of ccslam holds: what ccslam wrote there.

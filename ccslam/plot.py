@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ccslam.metrics import landmarks_in_local_frame, truth_in_local_frame
+from ccslam.outputs import atomic_write
 from ccslam.records import GlobalMap, Truth
 
 _COLOURS = (
@@ -114,5 +115,6 @@ def plot_global_map(
     ax.legend(loc="best", fontsize=8)
     ax.grid(True, lw=0.3)
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
+    with atomic_write(path) as fh:  # format from the suffix, as savefig would take it
+        fig.savefig(fh, format=os.path.splitext(os.fspath(path))[1][1:] or "png")
     plt.close(fig)

@@ -308,6 +308,17 @@ def test_a_simulated_runs_record_names_the_scenario_not_a_deleted_folder(
     assert parameters["logs"] == []
     assert parameters["scenario"] == "small-4robots"
     capsys.readouterr()
+    # plot's --out is checked before drawing, and nothing is written when refused
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["plot", str(out), "--out", str(tmp_path)]) == 1
+    assert (
+        capsys.readouterr().err.strip() == f"error: {tmp_path}: is a folder; name a file to write"
+    )
+    assert main(["plot", str(out), "--out", str(tmp_path / "no" / "m.png")]) == 1
+    assert "no such folder, so m.png cannot be written" in capsys.readouterr().err
+    assert main(["plot", str(out), "--out", str(tmp_path / "map")]) == 2
+    assert "name a .png, .pdf or .svg file" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
 def test_injected_failure_spec() -> None:
