@@ -1,0 +1,48 @@
+#!/bin/bash
+# The cases of docs/robustness.md, "Options, paths and interrupts". Run from an empty
+# folder, as root (a read-only folder is made with chattr +i), with CCSLAM=path/to/ccslam
+# or ccslam on PATH; prints: case | exit code | the last line of stderr.
+C=${CCSLAM:-ccslam}
+R="--runner inline --particles 2 --tasks-per-robot 1"
+export TMPDIR=$PWD/tmp; mkdir -p tmp
+$C simulate small-4robots --out sim > /dev/null 2>&1
+mkdir -p tiny; for r in 1 2; do head -150 sim/robot-$r.jsonl > tiny/robot-$r.jsonl; done
+one() { local name="$1"; shift; "$@" > out.txt 2> err.txt; local rc=$?; echo "$name | $rc | $(grep -v '^20[0-9][0-9]-' err.txt | tail -1 | cut -c1-240)"; }
+one "--particles 1000000000" $C run --out o $R --particles 1000000000
+one "--particles 1000000000 --tasks-per-robot 100 (default)" $C run --out o --runner inline --particles 1000000000
+one "--seed -1" $C run tiny --out o $R --seed -1
+one "--overlap-threshold -5" $C run tiny --out o $R --overlap-threshold -5
+one "--particles 10 --tasks-per-robot 3" $C run tiny --out o --runner inline --particles 10 --tasks-per-robot 3
+one "--master 7" $C run tiny --out o $R --master 7
+one "-c missing.yaml" $C run tiny --out o $R -c missing.yaml
+printf 'runners: [\n' > bad.yaml; one "-c malformed YAML" $C run tiny --out o $R -c bad.yaml
+echo '{"runners": {"inline": 5}}' > shape.json; one '-c {"runners": {"inline": 5}}' $C run tiny --out o $R -c shape.json
+echo '[1, 2]' > list.yaml; one "-c [1, 2]" $C run tiny --out o $R -c list.yaml
+mkdir -p 'a#b' 'c,d'; cp tiny/robot-1.jsonl 'a#b/'; cp tiny/robot-2.jsonl 'c,d/'
+one "logs in a#b/ and c,d/" $C run 'a#b' 'c,d' --out o $R; rm -rf o
+echo "mine" > userfile; ln -s sim link; ln -s nowhere dangling; mkdir -p ro; chattr +i ro
+one "--out FILE --force" $C run tiny --out userfile --force $R
+one "--out LINK" $C run tiny --out link $R
+one "--out LINK --force" $C run tiny --out link --force $R
+one "--out DANGLING --force" $C run tiny --out dangling --force $R
+one "--out READONLY/o" $C run tiny --out ro/o $R
+one "--out FILE/x" $C run tiny --out userfile/x $R
+one "--out FILE/x/y" $C run tiny --out userfile/x/y $R
+one "--out ." $C run tiny --out . $R
+one "--out .. --force" $C run tiny --out .. --force $R
+chattr -i ro
+one "validate FOLDER" $C validate tiny; echo "   stdout: $(head -1 out.txt | cut -c1-120)"
+head -1 tiny/robot-1.jsonl > late.jsonl; echo '{"type": "odom", "t": 1e300, "v": 0.0, "w": 0.0}' >> late.jsonl
+one "validate t = 1e300" $C validate late.jsonl; echo "   stdout: $(cat out.txt | cut -c1-160)"
+CCSLAM_FAIL_FIRST_ATTEMPT=2/0 one "CCSLAM_FAIL_FIRST_ATTEMPT=2/0 (inline)" $C run tiny --out o $R
+CCSLAM_FAIL_FIRST_ATTEMPT=2/0 one "CCSLAM_FAIL_FIRST_ATTEMPT=2/0 (local)" $C run tiny --out o --runner local --particles 2 --tasks-per-robot 1
+echo "left in TMPDIR: $(ls tmp | wc -l); wrapper locks of these jobs: $(for k in $(grep -o 'local_maps\.root\.[0-9.]*\|global_map\.root\.[0-9.]*' err.txt); do ls /tmp/wrapper.lock.$k 2>/dev/null; done | wc -l)"
+one "simulated run (no logs)" $C run --out sim-run --runner inline --particles 1 --tasks-per-robot 1
+echo "   run.json parameters.logs: $(python3 -c 'import json; print(json.load(open("sim-run/run.json"))["parameters"]["logs"])')"
+umask 027; one "run with umask 027" $C run tiny --out um $R; echo "   modes: $(find um -printf '%m %p\n' | awk '{print $1}' | sort | uniq -c | tr '\n' ' ')"
+mkdir -p ro && chattr +i ro
+one "plot --out FOLDER" $C plot sim-run --out sim-run
+one "plot --out READONLY/x.png" $C plot sim-run --out ro/x.png
+one "plot --out MISSING/x.png" $C plot sim-run --out nofolder/x.png
+one "plot --out map (no suffix)" $C plot sim-run --out map
+chattr -i ro
