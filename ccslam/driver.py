@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -392,17 +393,22 @@ def _check_shippable(paths: Sequence[str]) -> None:
             )
 
 
+#: a local path mrjob ships as it is; any other goes through a link of a plain name
+_PLAIN_PATH = re.compile(r"[A-Za-z0-9._/+-]+")
+
+
 def _ship_names(logs: Sequence[_Log], workdir: Path) -> list[str]:
-    """mrjob ``--files`` switches for the logs: a URI as it is, a local log through a
-    link of a plain name in ``workdir`` (so that any character of its path is carried)."""
+    """mrjob ``--files`` switches for the logs: a URI or a plain path as it is, any other
+    local path through a link of a plain name in ``workdir`` (so that any character of
+    the path is carried, ``#`` and ``,`` included)."""
     links = workdir / "shipped"
     links.mkdir(exist_ok=True)
     files: list[str] = []
     for lg in logs:
-        uri = lg.uri
-        if not _is_uri(uri):
+        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
+        if not _is_uri(uri) and not _PLAIN_PATH.fullmatch(uri):
             link = links / lg.task_name
-            link.symlink_to(os.path.abspath(uri))
+            link.symlink_to(uri)
             uri = str(link)
         files += ["--files", f"{uri}#{lg.task_name}"]
     return files
