@@ -484,10 +484,24 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
+def _cmdline(pid: int | str) -> bytes | None:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return None
+
+
 class _Signals:
-    """SIGINT and SIGTERM while a command runs: the command's process stops its task
-    processes and unwinds (exit 130 or 143, one line); a process that mrjob's local
-    runner forked from it dies of the signal at once, without a traceback."""
+    """SIGINT and SIGTERM while a command runs: exit 130 or 143, one line, no traceback.
+
+    The command's process sends SIGTERM to every process below it but its own forks (the
+    tasks of mrjob's local runner, the ``hadoop`` client) and unwinds, so that its
+    ``with`` blocks remove what the run made. A worker that mrjob's local runner forked
+    must not be stopped while it reads from the pool's queue (a half-read message, or a
+    lock a dead worker held, hangs the pool's ``terminate()``): it ignores SIGINT (its
+    task dies of it and the worker reports that) and dies of SIGTERM, which the pool's
+    ``terminate()`` sends once it holds that queue.
+    """
 
     def __init__(self) -> None:
         self.pid = os.getpid()
@@ -501,16 +515,19 @@ class _Signals:
             signal.signal(n, handler)
 
     def _on_signal(self, signum: int, frame: object) -> None:
-        if os.getpid() != self.pid:  # a worker of mrjob's local runner
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
+        if os.getpid() != self.pid:  # a worker that mrjob's local runner forked
+            if signum == signal.SIGTERM:
+                signal.signal(signum, signal.SIG_DFL)
+                os.kill(os.getpid(), signum)
             return
         if self.stopping:  # a second signal: let the first one's cleanup finish
             return
         self.stopping = True
+        me = _cmdline("self")
         for child in _descendants(self.pid):
-            with contextlib.suppress(OSError):
-                os.kill(child, signal.SIGTERM)
+            if _cmdline(child) != me:
+                with contextlib.suppress(OSError):
+                    os.kill(child, signal.SIGTERM)
         raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 

@@ -381,7 +381,7 @@ _UNSHIPPABLE = "#,"
 def _check_shippable(paths: Sequence[str]) -> None:
     """Refuse a URI or the scratch folder whose path mrjob cannot ship, naming it.
 
-    (A local log is shipped through a link of a plain name, so its path may hold anything.)
+    (A local log whose path mrjob cannot carry goes through a link: :func:`_ship_names`.)
     """
     for path in paths:
         bad = sorted({c for c in path if c in _UNSHIPPABLE})
