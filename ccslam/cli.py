@@ -18,6 +18,7 @@ import os
 import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -484,6 +485,21 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
+#: how long the cleanup after a signal may take before the process exits without it
+CLEANUP_SECONDS = 30.0
+
+
+def _give_up(said: str, code: int) -> None:
+    """Exit now: the cleanup after a signal hung (mrjob's local runner's pool, rarely)."""
+    print(
+        f"{said} (cleanup did not finish in {CLEANUP_SECONDS:g} s: temporary folders "
+        "may be left in TMPDIR)",
+        file=sys.stderr,
+        flush=True,
+    )
+    os._exit(code)
+
+
 def _cmdline(pid: int | str) -> bytes | None:
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes()
@@ -523,6 +539,10 @@ class _Signals:
         if self.stopping:  # a second signal: let the first one's cleanup finish
             return
         self.stopping = True
+        said, code = ("terminated", 143) if signum == signal.SIGTERM else ("interrupted", 130)
+        watchdog = threading.Timer(CLEANUP_SECONDS, _give_up, (said, code))
+        watchdog.daemon = True
+        watchdog.start()
         me = _cmdline("self")
         for child in _descendants(self.pid):
             if _cmdline(child) != me:
