@@ -1,5 +1,5 @@
-"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``scenarios``,
-``import-mrclam``.
+"""The ``ccslam`` command line: ``run``, ``simulate``, ``validate``, ``plot``, ``evaluate``,
+``export-tum``, ``scenarios``, ``import-mrclam``.
 
 The only module that turns :class:`~ccslam.errors.CcslamError` into a message and an exit
 code, and the only one that configures logging. Exit codes: 0 success, 1 a ccslam error
@@ -14,11 +14,8 @@ import argparse
 import contextlib
 import dataclasses
 import logging
-import os
-import signal
 import sys
 import tempfile
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +24,7 @@ import numpy as np
 
 from ccslam import __version__, defaults
 from ccslam.errors import CcslamError, PipelineError, UsageError
+from ccslam.interrupts import Signals, Terminated
 from ccslam.options import finite_float_at_least, int_at_least
 from ccslam.outputs import OutputDir, add_to_marker, check_file_target
 from ccslam.records import RobotLog
@@ -228,6 +226,8 @@ def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
 
 
 def _print_run_summary(out: Path, result: RunResult) -> None:
+    from ccslam.pipeline import PAIRS_SKIPPED
+
     g = result.global_map
     for rid, p in sorted(g.placements.items()):
         if p.method == "master":
@@ -248,9 +248,12 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
         f"{g.conflicts} conflicts) -> {out / 'global_map.json'}"
     )
     for job in result.jobs:
+        skipped = (
+            f", {job.counter(*PAIRS_SKIPPED)} pairs skipped" if job.name == "global_map" else ""
+        )
         print(
             f"job {job.name}: {job.seconds:.1f} s, {job.map_tasks} map tasks, "
-            f"{job.reduce_tasks} reduce tasks"
+            f"{job.reduce_tasks} reduce tasks{skipped}"
         )
 
 
@@ -277,6 +280,24 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         add_to_marker(run_dir, [f.path.name for f in figures])
     for f in figures:
         print(f"{f.path}: {f.what}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import evaluate_run, evaluation_json, evaluation_table, truth_path
+
+    ev = evaluate_run(Path(args.dir), truth_path(Path(args.dir), args.truth))
+    print(evaluation_json(ev) if args.json else evaluation_table(ev), end="")
+    return 0
+
+
+def _cmd_export_tum(args: argparse.Namespace) -> int:
+    from ccslam.evaluate import truth_path
+    from ccslam.tum import describe, export_run
+
+    run, out = Path(args.dir), Path(args.out)
+    done = export_run(run, out, truth_path(run, args.truth), force=args.force)
+    print(*describe(out, done), sep="\n")
     return 0
 
 
@@ -370,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_plot)
 
+    _add_evaluate(sub)
     _add_import_mrclam(sub)
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -440,6 +462,22 @@ def _add_run(sub: Any) -> None:
     p.set_defaults(func=_cmd_run)
 
 
+def _add_evaluate(sub: Any) -> None:
+    truth_help = "default: DIR/truth.json if present"
+    p = sub.add_parser("evaluate", help="score a run's global map against a truth.json")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=truth_help)
+    p.add_argument("--json", action="store_true", help="print JSON for tools instead of a table")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("export-tum", help="write each robot's global-frame path in TUM format")
+    p.add_argument("dir", metavar="DIR", help="a folder written by ccslam run")
+    p.add_argument("--out", required=True, metavar="OUT_DIR", help="folder to create")
+    p.add_argument("--truth", metavar="TRUTH_JSON", help=f"its paths too ({truth_help})")
+    p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
+    p.set_defaults(func=_cmd_export_tum)
+
+
 def _add_import_mrclam(sub: Any) -> None:
     p = sub.add_parser(
         "import-mrclam",
@@ -473,94 +511,6 @@ def _add_import_mrclam(sub: Any) -> None:
     p.set_defaults(func=_cmd_import_mrclam)
 
 
-# ------------------------------------------------------------------- signals
-
-
-class _Terminated(KeyboardInterrupt):
-    """SIGTERM, raised like Ctrl-C so that every ``with`` and ``finally`` cleans up."""
-
-
-def _descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (Linux ``/proc``; none where there is no ``/proc``)."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        with contextlib.suppress(OSError, ValueError, IndexError):
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    found, todo = [], [pid]
-    while todo:
-        kids = children.get(todo.pop(), [])
-        found += kids
-        todo += kids
-    return found
-
-
-#: how long the cleanup after a signal may take before the process exits without it
-CLEANUP_SECONDS = 30.0
-
-
-def _give_up(said: str, code: int) -> None:
-    """Exit now: the cleanup after a signal hung (mrjob's local runner's pool, rarely)."""
-    print(
-        f"{said} (cleanup did not finish in {CLEANUP_SECONDS:g} s: temporary folders "
-        "may be left in TMPDIR)",
-        file=sys.stderr,
-        flush=True,
-    )
-    os._exit(code)
-
-
-def _cmdline(pid: int | str) -> bytes | None:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return None
-
-
-class _Signals:
-    """SIGINT and SIGTERM while a command runs: exit 130 or 143, one line, no traceback.
-
-    The command's process sends SIGTERM to every process below it but its own forks (the
-    tasks of mrjob's local runner, the ``hadoop`` client) and unwinds, so that its
-    ``with`` blocks remove what the run made. A worker that mrjob's local runner forked
-    must not be stopped while it reads from the pool's queue (a half-read message, or a
-    lock a dead worker held, hangs the pool's ``terminate()``): it ignores SIGINT (its
-    task dies of it and the worker reports that) and dies of SIGTERM, which the pool's
-    ``terminate()`` sends once it holds that queue.
-    """
-
-    def __init__(self) -> None:
-        self.pid = os.getpid()
-        self.stopping = False
-
-    def __enter__(self) -> None:
-        self.old = {n: signal.signal(n, self._on_signal) for n in (signal.SIGINT, signal.SIGTERM)}
-
-    def __exit__(self, *exc: object) -> None:
-        for n, handler in self.old.items():
-            signal.signal(n, handler)
-
-    def _on_signal(self, signum: int, frame: object) -> None:
-        if os.getpid() != self.pid:  # a worker that mrjob's local runner forked
-            if signum == signal.SIGTERM:
-                signal.signal(signum, signal.SIG_DFL)
-                os.kill(os.getpid(), signum)
-            return
-        if self.stopping:  # a second signal: let the first one's cleanup finish
-            return
-        self.stopping = True
-        said, code = ("terminated", 143) if signum == signal.SIGTERM else ("interrupted", 130)
-        watchdog = threading.Timer(CLEANUP_SECONDS, _give_up, (said, code))
-        watchdog.daemon = True
-        watchdog.start()
-        me = _cmdline("self")
-        for child in _descendants(self.pid):
-            if _cmdline(child) != me:
-                with contextlib.suppress(OSError):
-                    os.kill(child, signal.SIGTERM)
-        raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ccslam`` console script."""
     parser = build_parser()
@@ -571,7 +521,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        with _Signals():
+        with Signals():
             code: int = args.func(args)
     except UsageError as exc:
         print(f"ccslam {args.command}: error: {exc}", file=sys.stderr)
@@ -579,7 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CcslamError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    except _Terminated:
+    except Terminated:
         print("terminated", file=sys.stderr)
         return 143
     except KeyboardInterrupt:
