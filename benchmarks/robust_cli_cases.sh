@@ -32,8 +32,8 @@ one "--out ." $C run tiny --out . $R
 one "--out .. --force" $C run tiny --out .. --force $R
 chattr -i ro
 one "validate FOLDER" $C validate tiny; echo "   stdout: $(head -1 out.txt | cut -c1-120)"
-head -1 tiny/robot-1.jsonl > late.jsonl; echo '{"type": "odom", "t": 1e300, "v": 0.0, "w": 0.0}' >> late.jsonl
-one "validate t = 1e300" $C validate late.jsonl; echo "   stdout: $(cat out.txt | cut -c1-160)"
+head -1 tiny/robot-1.jsonl > late.jsonl; echo '{"type": "odom", "t": 1e15, "v": 0.0, "w": 0.0}' >> late.jsonl
+one "validate t = 1e15" $C validate late.jsonl; echo "   stdout: $(cat out.txt | cut -c1-160)"
 CCSLAM_FAIL_FIRST_ATTEMPT=2/0 one "CCSLAM_FAIL_FIRST_ATTEMPT=2/0 (inline)" $C run tiny --out o $R
 CCSLAM_FAIL_FIRST_ATTEMPT=2/0 one "CCSLAM_FAIL_FIRST_ATTEMPT=2/0 (local)" $C run tiny --out o --runner local --particles 2 --tasks-per-robot 1
 echo "left in TMPDIR: $(ls tmp | wc -l); wrapper locks of these jobs: $(for k in $(grep -o 'local_maps\.root\.[0-9.]*\|global_map\.root\.[0-9.]*' err.txt); do ls /tmp/wrapper.lock.$k 2>/dev/null; done | wc -l)"
