@@ -152,3 +152,62 @@ def test_streaming_smoke_job_runs_on_yarn(cluster_env: dict[str, str]) -> None:
         assert fs("-cat", f"{work}/out/part-*").split() == ["3"]
     finally:
         fs("-rm", "-r", "-f", "-skipTrash", work)
+
+
+@pytest.mark.hadoop
+def test_every_jvm_maps_the_class_data_sharing_archive(cluster_env: dict[str, str]) -> None:
+    # With -Xshare:on a JVM that cannot map hadoop/cluster's archive (its class path does not
+    # start with the archive's, a jar changed, another JDK) fails, instead of silently
+    # loading every class itself as it would by default.
+    hadoop = cluster_env["CCSLAM_HADOOP_BIN"]
+    strict = {**cluster_env, "HADOOP_OPTS": "-Xshare:on"}
+
+    def run(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [hadoop, *args],
+            input=stdin,
+            capture_output=True,
+            text=True,
+            env=strict,
+            check=False,
+            timeout=600,
+        )
+
+    version = run("version")
+    assert version.returncode == 0, f"the client JVM cannot map the archive:\n{version.stderr}"
+    assert version.stdout.splitlines()[0] == "Hadoop 3.5.0"
+    site = _site_values(Path(cluster_env["HADOOP_CONF_DIR"]))
+    opts = [
+        f"-D{key}={site[f'MAPRED-SITE.XML_{key}']} -Xshare:on"
+        for key in (
+            "yarn.app.mapreduce.am.command-opts",
+            "mapreduce.map.java.opts",
+            "mapreduce.reduce.java.opts",
+        )
+    ]
+    work = f"/tmp/ccslam-test/{uuid.uuid4().hex}"
+    assert run("fs", "-mkdir", "-p", work).returncode == 0
+    try:
+        assert run("fs", "-put", "-", f"{work}/in.txt", stdin="alpha\nbeta\n").returncode == 0
+        job = run(
+            "jar",
+            cluster_env["CCSLAM_HADOOP_STREAMING_JAR"],
+            *opts,
+            "-D",
+            "mapreduce.job.reduces=1",
+            "-input",
+            f"{work}/in.txt",
+            "-output",
+            f"{work}/out",
+            "-mapper",
+            "cat",
+            "-reducer",
+            "wc -l",
+        )
+        assert job.returncode == 0, (
+            "an AppMaster or task JVM could not map the archive (its class path must start "
+            f"with the archive's):\n{job.stderr[-4000:]}"
+        )
+        assert run("fs", "-cat", f"{work}/out/part-*").stdout.split() == ["2"]
+    finally:
+        run("fs", "-rm", "-r", "-f", "-skipTrash", work)
