@@ -31,12 +31,15 @@ class GlobalMapJob(MRJob):
     INPUT_PROTOCOL = RawValueProtocol
     INTERNAL_PROTOCOL = StandardJSONProtocol
     OUTPUT_PROTOCOL = StandardJSONProtocol
-    # one map task per follower; the mapper is handed the bare line, as in job 1
+    # one map task per follower; the mapper is handed the bare line, as in job 1. A few
+    # maps and one reduce: YARN runs them all inside the AppMaster's JVM (uber mode), not
+    # each in a container of its own (docs/hadoop.md: -10 s per run on one node).
     HADOOP_INPUT_FORMAT = "org.apache.hadoop.mapred.lib.NLineInputFormat"
     JOBCONF = {  # noqa: RUF012 (mrjob reads it as a class attribute)
         "mapreduce.input.lineinputformat.linespermap": "1",
         "stream.map.input.ignoreKey": "true",
         "mapreduce.job.reduces": "1",
+        "mapreduce.job.ubertask.enable": "true",
     }
 
     def configure_args(self) -> None:
