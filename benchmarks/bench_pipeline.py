@@ -67,7 +67,7 @@ def run_one(scenario: str, runner: str, split: tuple[int, int], work: Path) -> d
         "job1": job1.seconds,
         "job2": job2.seconds,
         "filter": filter_s,
-        "maps1": job1.map_tasks,
+        "maps1": job1.map_tasks.launched,
     }
     if job1.application_ids:
         times = _task_times(job1.application_ids[0])

@@ -25,7 +25,7 @@ from ccslam.outputs import OutputDir, add_to_marker
 from ccslam.records import RobotLog
 
 if TYPE_CHECKING:
-    from ccslam.driver import RunResult
+    from ccslam.driver import RunResult, TaskCount
     from ccslam.records import GlobalMap, Truth
 
 log = logging.getLogger("ccslam")
@@ -152,6 +152,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             tasks_per_robot=args.tasks_per_robot,
             seed=args.seed,
             overlap_threshold=args.overlap_threshold,
+            lines_per_map=args.lines_per_map,
             conf_paths=tuple(args.conf or ()),
         )
         result = run_pipeline(cfg, work)
@@ -217,9 +218,15 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
     )
     for job in result.jobs:
         print(
-            f"job {job.name}: {job.seconds:.1f} s, {job.map_tasks} map tasks, "
-            f"{job.reduce_tasks} reduce tasks"
+            f"job {job.name}: {job.seconds:.1f} s, map tasks {_tasks(job.map_tasks)}, "
+            f"reduce tasks {_tasks(job.reduce_tasks)}"
         )
+
+
+def _tasks(count: TaskCount) -> str:
+    """``400 planned / 4 launched``: the plan's tasks and the runner's task processes."""
+    launched = "?" if count.launched is None else str(count.launched)
+    return f"{count.planned} planned / {launched} launched"
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -342,6 +349,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=defaults.TASKS_PER_ROBOT,
         metavar="M",
         help=f"map tasks per robot; each runs P/M particles (default: {defaults.TASKS_PER_ROBOT})",
+    )
+    p.add_argument(
+        "--lines-per-map",
+        type=int,
+        default=1,
+        metavar="K",
+        help="hadoop runner: manifest lines (map tasks of the paper) per YARN map container "
+        "of job 1; the same maps for any K (default: 1)",
     )
     p.add_argument(
         "--seed",

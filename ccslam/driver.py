@@ -8,13 +8,14 @@ job 1's output files to job 2 as its input and as side files, and writes
 
 - ``DIR/global_map.json`` and ``DIR/local_maps/robot-<id>.json`` (the format spec),
 - ``DIR/run.json``: parameters, runner, versions, and per job its wall time, task counts
-  and counters,
+  (planned, and launched by the runner) and counters,
 
 all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything is done.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -40,7 +41,7 @@ from ccslam.mapio import (
 )
 from ccslam.outputs import write_bytes
 from ccslam.pipeline import STATUS_DONE, job2_lines, manifest_lines
-from ccslam.progress import TaskProgress
+from ccslam.progress import TaskProgress, launched_tasks
 from ccslam.records import GlobalMap, LocalMap
 
 log = logging.getLogger(__name__)
@@ -60,9 +61,26 @@ class RunConfig:
     tasks_per_robot: int = defaults.TASKS_PER_ROBOT
     seed: int = defaults.SEED
     overlap_threshold: int = defaults.OVERLAP_THRESHOLD
+    lines_per_map: int = 1  # manifest lines per map task of job 1 on Hadoop
     conf_paths: tuple[str, ...] = ()
     hadoop_tmp_dir: str | None = None
     extra_args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class TaskCount:
+    """Tasks of one kind (map or reduce) of one job.
+
+    ``planned``: what the run asks for (job 1's map tasks: the manifest's lines, the paper's
+    one per island; its reduce tasks: one per robot). ``launched``: the task processes the
+    runner started: Hadoop's ``Launched map tasks`` / ``Launched reduce tasks`` counters;
+    on mrjob's inline and local runners, which ignore ``NLineInputFormat`` and
+    ``mapreduce.job.reduces``, the tasks they split the input into. ``None`` when the
+    runner did not tell.
+    """
+
+    planned: int
+    launched: int | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,8 +89,8 @@ class JobReport:
 
     name: str
     seconds: float
-    map_tasks: int
-    reduce_tasks: int
+    map_tasks: TaskCount
+    reduce_tasks: TaskCount
     counters: list[dict[str, dict[str, int]]]
     application_ids: tuple[str, ...] = ()
 
@@ -212,23 +230,29 @@ def hadoop_binaries() -> tuple[str | None, str | None]:
     return hadoop_bin, jar
 
 
-def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
+def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     """mrjob switches common to both jobs.
 
     On Hadoop, with no ``-c`` config of the user's, the tasks run this interpreter (the one
     with numpy, scipy and mrjob) and find the project's cluster; a user's config decides
-    those itself. The library always travels as a zip on ``py_files``: a task's job
-    script is a symlink into YARN's file cache, so its folder is not importable.
+    those itself. As that interpreter has mrjob, mrjob is not zipped and shipped to the
+    tasks (``--no-bootstrap-mrjob``: one upload less per job, and the tasks import mrjob's
+    cached bytecode); and on Python 3.11 its ``import distutils`` takes the standard
+    library's instead of setuptools' shim (0.15 CPU-s less per task process). The library
+    always travels as a zip on ``py_files``: a task's job script is a symlink into YARN's
+    file cache, so its folder is not importable.
     """
     args = ["-r", cfg.runner]
     for c in cfg.conf_paths:
         args += ["-c", c]
     if cfg.runner != "inline":
-        args += ["--py-files", str(lib_zip)]
+        args += ["--py-files", lib_zip]
     if cfg.runner == "hadoop":
         if not cfg.conf_paths:
             hadoop_bin, jar = hadoop_binaries()
-            args += ["--python-bin", sys.executable]
+            args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
+            if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
+                args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
             if hadoop_bin:
                 args += ["--hadoop-bin", hadoop_bin]
             if jar:
@@ -238,7 +262,9 @@ def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
 
 
 def _counter(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
-    return sum(c.get(group, {}).get(name, 0) for c in counters)
+    """A counter summed over the steps; Hadoop names some groups with a trailing blank
+    (``"Job Counters "``)."""
+    return sum(v.get(name, 0) for c in counters for g, v in c.items() if g.strip() == group)
 
 
 def _run_runner(runner: Any, what: str, runner_name: str) -> None:
@@ -255,10 +281,22 @@ def _run_runner(runner: Any, what: str, runner_name: str) -> None:
         raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {exc}") from exc
 
 
-def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> JobReport:
-    """A job's figures; task counts from Hadoop's counters where the runner has them,
-    else the planned ones (mrjob's inline and local runners count no tasks)."""
+def _launched(runner: Any, runner_name: str, counters: list[dict[str, dict[str, int]]]) -> Any:
+    """Map and reduce task processes the runner started (see :class:`TaskCount`)."""
+    if runner_name != "hadoop":
+        return launched_tasks(runner, "mapper"), launched_tasks(runner, "reducer")
+    return tuple(
+        _counter(counters, "Job Counters", f"Launched {kind} tasks") if counters else None
+        for kind in ("map", "reduce")
+    )
+
+
+def _report(
+    name: str, seconds: float, runner: Any, runner_name: str, planned: tuple[int, int]
+) -> JobReport:
+    """A job's figures: wall time, planned and launched tasks, counters, YARN ids."""
     counters = runner.counters()
+    launched_maps, launched_reduces = _launched(runner, runner_name, counters)
     app_ids = sorted(
         {
             str(li["step"]["application_id"])
@@ -269,8 +307,8 @@ def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> 
     return JobReport(
         name=name,
         seconds=seconds,
-        map_tasks=_counter(counters, "Job Counters", "Launched map tasks") or maps,
-        reduce_tasks=_counter(counters, "Job Counters", "Launched reduce tasks") or reduces,
+        map_tasks=TaskCount(planned[0], launched_maps),
+        reduce_tasks=TaskCount(planned[1], launched_reduces),
         counters=counters,
         application_ids=tuple(app_ids),
     )
@@ -278,14 +316,15 @@ def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> 
 
 @dataclass(frozen=True, slots=True)
 class _Plan:
-    """What both jobs are given: the checked logs, the master, the inputs, the switches."""
+    """What both jobs are given: the checked logs, the master, the inputs (local paths, or
+    ``hdfs://`` URIs once staged) and the planned map tasks of job 1."""
 
     logs: tuple[_Log, ...]
     master: int
-    manifest: Path
-    job2_input: Path
+    manifest: str
+    job2_input: str
+    lib_zip: str
     tasks: int  # manifest lines: job 1's planned map tasks
-    base: tuple[str, ...]  # mrjob switches common to both jobs
 
     @property
     def robots(self) -> list[int]:
@@ -296,6 +335,14 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     """Check the logs and the options, write both jobs' inputs into ``workdir``."""
     if cfg.runner not in RUNNERS:
         raise PipelineError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+    if cfg.lines_per_map < 1:
+        raise PipelineError(f"--lines-per-map must be at least 1, got {cfg.lines_per_map}")
+    if cfg.lines_per_map != 1 and cfg.runner != "hadoop":
+        log.warning(
+            "--lines-per-map %d has no effect on the %s runner: mrjob splits the manifest "
+            "into about 2 tasks per core there",
+            *(cfg.lines_per_map, cfg.runner),
+        )
     logs = find_logs(cfg.logs, hadoop_binaries()[0] if cfg.runner == "hadoop" else None)
     if not logs:
         raise PipelineError("no logs given")
@@ -311,8 +358,70 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     manifest, job2_input = workdir / "manifest.txt", workdir / "job2-input.txt"
     write_bytes(manifest, ("\n".join(lines) + "\n").encode())
     write_bytes(job2_input, ("\n".join(job2_lines(robots, master)) + "\n").encode())
-    base = [*_runner_args(cfg, build_library_zip(workdir)), "--seed", str(cfg.seed)]
-    return _Plan(tuple(logs), master, manifest, job2_input, len(lines), tuple(base))
+    local = tuple(
+        lg if _is_uri(lg.uri) else _Log(lg.robot, os.path.abspath(lg.uri), lg.task_name)
+        for lg in logs
+    )
+    lib_zip = str(build_library_zip(workdir))
+    return _Plan(local, master, str(manifest), str(job2_input), lib_zip, len(lines))
+
+
+@contextlib.contextmanager
+def _staged_on_hdfs(cfg: RunConfig, plan: _Plan, workdir: Path) -> Iterator[_Plan]:
+    """The plan with every local input in HDFS: put there by one ``hadoop fs -put`` of a
+    folder of links (and removed at the end), where mrjob would make one call per file
+    and job (the library zip twice per job). Logs already in HDFS stay where they are."""
+    from mrjob.fs.hadoop import HadoopFilesystem
+
+    hadoop_bin = hadoop_binaries()[0]
+    fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
+    stage = workdir / "hdfs"
+    stage.mkdir()
+    links = {lg.task_name: lg.uri for lg in plan.logs if not _is_uri(lg.uri)}
+    links |= {"manifest.txt": plan.manifest, "job2-input.txt": plan.job2_input}
+    links["ccslam.zip"] = plan.lib_zip
+    for name, path in links.items():
+        (stage / name).symlink_to(path)
+    parent = (cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam").rstrip("/")
+    home = f"{parent}/run.{time.strftime('%Y%m%d.%H%M%S')}.{os.getpid()}"
+    try:
+        fs.invoke_hadoop(["fs", "-mkdir", "-p", parent])
+        fs.invoke_hadoop(["fs", "-put", str(stage), home])
+    except (OSError, subprocess.CalledProcessError) as exc:
+        hint = " (is the cluster up? hadoop/cluster status)"
+        raise PipelineError(f"cannot put the run's inputs into {home}{hint}: {exc}") from exc
+    try:
+        yield _Plan(
+            tuple(
+                _Log(lg.robot, f"{home}/{lg.task_name}", lg.task_name)
+                if lg.task_name in links
+                else lg
+                for lg in plan.logs
+            ),
+            plan.master,
+            f"{home}/manifest.txt",
+            f"{home}/job2-input.txt",
+            f"{home}/ccslam.zip",
+            plan.tasks,
+        )
+    finally:
+        try:
+            fs.invoke_hadoop(["fs", "-rm", "-r", "-f", "-skipTrash", home])
+        except (OSError, subprocess.CalledProcessError) as exc:
+            log.warning("could not remove the run's inputs from %s: %s", home, exc)
+
+
+def _output(job: Any, runner: Any, hadoop: bool) -> Iterator[tuple[Any, Any]]:
+    """A finished job's output records; on Hadoop read by one ``hadoop fs -text`` of its
+    ``part-*`` files (mrjob's ``cat_output`` lists the folder, then reads file by file)."""
+    if not hadoop:
+        return iter(job.parse_output(runner.cat_output()))
+    glob = f"{runner.get_output_dir().rstrip('/')}/part-*"
+    return iter(
+        job.parse_output(
+            [runner.fs.hadoop.invoke_hadoop(["fs", "-text", glob], return_stdout=True)]
+        )
+    )
 
 
 def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, LocalMap]:
@@ -323,7 +432,7 @@ def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, L
         with TaskProgress(runner, plan.tasks, STATUS_DONE):
             _run_runner(runner, "job 1 (local maps)", cfg.runner)
     local_maps: dict[int, LocalMap] = {}
-    for robot, wire in job.parse_output(runner.cat_output()):
+    for robot, wire in _output(job, runner, cfg.runner == "hadoop"):
         local_maps[int(robot)] = candidate_from_dict(wire, f"robot {robot}").local_map
     missing = sorted(set(plan.robots) - set(local_maps))
     if missing:
@@ -333,27 +442,40 @@ def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, L
 
 def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
     """Run both jobs; ``workdir`` holds their inputs and the library zip meanwhile."""
+    plan = _plan(cfg, workdir)
+    if cfg.runner != "hadoop":
+        return _run_jobs(cfg, plan)
+    with _staged_on_hdfs(cfg, plan, workdir) as staged:
+        return _run_jobs(cfg, staged)
+
+
+def _run_jobs(cfg: RunConfig, plan: _Plan) -> RunResult:
+    """Job 1 then job 2, over the plan's inputs."""
     from ccslam.jobs.global_map import GlobalMapJob
     from ccslam.jobs.local_maps import LocalMapsJob
 
-    plan = _plan(cfg, workdir)
     n = len(plan.robots)
+    base = [*_runner_args(cfg, plan.lib_zip), "--seed", str(cfg.seed)]
+    if cfg.runner == "hadoop":  # the driver has just put the inputs into HDFS
+        base.append("--no-check-input-paths")
     # ---- job 1: local maps; the logs reach the tasks by mrjob's file shipping
-    files: list[str] = []
-    for lg in plan.logs:
-        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
-        files += ["--files", f"{uri}#{lg.task_name}"]
-    reduces = ["--jobconf", f"mapreduce.job.reduces={n}"]
-    job1 = LocalMapsJob([*plan.base, *files, *reduces, str(plan.manifest)])
+    files = [a for lg in plan.logs for a in ("--files", f"{lg.uri}#{lg.task_name}")]
+    jobconf = [
+        *("--jobconf", f"mapreduce.job.reduces={n}"),
+        *("--jobconf", f"mapreduce.input.lineinputformat.linespermap={cfg.lines_per_map}"),
+    ]
+    job1 = LocalMapsJob([*base, *files, *jobconf, plan.manifest])
     per_task = cfg.particles // cfg.tasks_per_robot
     log.info(
-        "job 1/2 local maps: %d robots x %d map tasks of %d particle%s (%s runner)",
+        "job 1/2 local maps: %d robots x %d map tasks of %d particle%s (%s runner%s)",
         *(n, cfg.tasks_per_robot, per_task, "" if per_task == 1 else "s", cfg.runner),
+        f", {cfg.lines_per_map} manifest lines per container" if cfg.lines_per_map > 1 else "",
     )
     t0 = time.perf_counter()
     with job1.make_runner() as runner1:
         local_maps = _run_job1(cfg, plan, job1, runner1)
-        report1 = _report("local_maps", time.perf_counter() - t0, runner1, plan.tasks, n)
+        seconds = time.perf_counter() - t0
+        report1 = _report("local_maps", seconds, runner1, cfg.runner, (plan.tasks, n))
         log.info(
             "job 1/2 done in %.1f s: %s",
             report1.seconds,
@@ -364,17 +486,17 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         parts = sorted(p for p in runner1.fs.ls(out1) if os.path.basename(p).startswith("part-"))
         side = [a for p in parts for a in ("--local-maps", p)]
         options = ["--master", str(plan.master), "--overlap-threshold", str(cfg.overlap_threshold)]
-        job2 = GlobalMapJob([*plan.base, *options, *side, str(plan.job2_input)])
+        job2 = GlobalMapJob([*base, *options, *side, plan.job2_input])
         log.info("job 2/2 global map: %d followers to align to master robot %d", n - 1, plan.master)
         t0 = time.perf_counter()
         with job2.make_runner() as runner2:
             _run_runner(runner2, "job 2 (global map)", cfg.runner)
-            docs = [doc for _, doc in job2.parse_output(runner2.cat_output())]
+            docs = [doc for _, doc in _output(job2, runner2, cfg.runner == "hadoop")]
             if len(docs) != 1:
                 raise PipelineError(f"job 2 produced {len(docs)} global maps, expected 1")
             global_map = global_map_from_dict(docs[0], "job 2 output")
-            tasks2 = max(n - 1, 1)
-            report2 = _report("global_map", time.perf_counter() - t0, runner2, tasks2, 1)
+            seconds = time.perf_counter() - t0
+            report2 = _report("global_map", seconds, runner2, cfg.runner, (max(n - 1, 1), 1))
     log.info("job 2/2 done in %.1f s: %d landmarks merged", report2.seconds, len(global_map.sig))
     return RunResult(global_map=global_map, local_maps=local_maps, jobs=(report1, report2))
 
@@ -407,14 +529,18 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
             "tasks_per_robot": cfg.tasks_per_robot,
             "seed": cfg.seed,
             "overlap_threshold": cfg.overlap_threshold,
+            "lines_per_map": cfg.lines_per_map,
         },
         "runner": cfg.runner,
         "jobs": [
             {
                 "name": j.name,
                 "seconds": round(j.seconds, 3),
-                "map_tasks": j.map_tasks,
-                "reduce_tasks": j.reduce_tasks,
+                "map_tasks": {"planned": j.map_tasks.planned, "launched": j.map_tasks.launched},
+                "reduce_tasks": {
+                    "planned": j.reduce_tasks.planned,
+                    "launched": j.reduce_tasks.launched,
+                },
                 "counters": j.counters,
                 "application_ids": list(j.application_ids),
             }

@@ -1,8 +1,9 @@
-"""Progress of job 1's map tasks on mrjob's inline and local runners.
+"""Progress and task counts of a job on mrjob's inline and local runners.
 
-Those runners print no progress of their own (Hadoop prints ``map X% reduce Y%``). Each
-task of job 1 says ``reporter:status:...`` (mrjob's ``set_status``) when it finishes a
-manifest line; the runners keep each task's stderr under their temp folder. This module is
+Those runners print no progress of their own (Hadoop prints ``map X% reduce Y%``) and
+count no tasks (Hadoop has ``Launched map tasks``). Each task of job 1 says
+``reporter:status:...`` (mrjob's ``set_status``) when it finishes a manifest line; the
+runners give each task a folder under their temp folder, with its stderr. This module is
 the one place that knows where: the layout of mrjob 0.7.4 (the last release, which the
 project pins), read through the runner's private ``_get_local_tmp_dir``. A test
 (``tests/test_progress.py``) fails loudly if that layout ever changes.
@@ -22,8 +23,17 @@ log = logging.getLogger(__name__)
 MRJOB_VERSION = "0.7.4"
 #: where a local runner keeps the stderr of the first step's map tasks
 MAPPER_STDERR_GLOB = "step/000/mapper/*/stderr"
+#: the folder of each task of the first step, by kind (``mapper``, ``reducer``)
+TASK_DIR_GLOB = "step/000/{kind}/[0-9][0-9][0-9][0-9][0-9]"
 #: what mrjob writes for ``set_status``
 STATUS = b"reporter:status:"
+
+
+def _local_tmp_dir(runner: Any) -> Path | None:
+    try:
+        return Path(runner._get_local_tmp_dir())
+    except (AttributeError, OSError, TypeError):
+        return None
 
 
 def mapper_stderr_files(runner: Any) -> list[Path]:
@@ -31,11 +41,20 @@ def mapper_stderr_files(runner: Any) -> list[Path]:
 
     Empty when the runner has no local temp folder (yet, or any more).
     """
-    try:
-        tmp = Path(runner._get_local_tmp_dir())
-    except (AttributeError, OSError, TypeError):
-        return []
-    return sorted(tmp.glob(MAPPER_STDERR_GLOB))
+    tmp = _local_tmp_dir(runner)
+    return [] if tmp is None else sorted(tmp.glob(MAPPER_STDERR_GLOB))
+
+
+def launched_tasks(runner: Any, kind: str) -> int | None:
+    """How many ``kind`` tasks (``"mapper"`` or ``"reducer"``) of the first step an inline
+    or local runner has run: its task folders. ``None`` without a temp folder.
+
+    Call it after ``runner.run()`` and before the runner is cleaned up.
+    """
+    tmp = _local_tmp_dir(runner)
+    if tmp is None:
+        return None
+    return sum(1 for d in tmp.glob(TASK_DIR_GLOB.format(kind=kind)) if d.is_dir())
 
 
 def count_statuses(runner: Any, prefix: bytes) -> int:

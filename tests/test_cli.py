@@ -165,9 +165,20 @@ def test_run_writes_maps_run_json_and_plot(
     assert info["runner"] == "inline"
     assert info["parameters"]["tasks_per_robot"] == 2
     assert [j["name"] for j in info["jobs"]] == ["local_maps", "global_map"]
-    assert info["jobs"][0]["map_tasks"] == 8
+    job1, job2 = info["jobs"]
+    # planned: the manifest's lines and one reducer per robot; launched: the task folders
+    # mrjob's inline runner made (it ignores NLineInputFormat and mapreduce.job.reduces)
+    assert job1["map_tasks"]["planned"] == 8
+    assert 1 <= job1["map_tasks"]["launched"] <= 8
+    assert job1["reduce_tasks"]["planned"] == 4
+    assert 1 <= job1["reduce_tasks"]["launched"] <= 4
+    assert job2["map_tasks"]["planned"] == 3
+    assert job2["reduce_tasks"] == {"planned": 1, "launched": 1}
+    assert info["parameters"]["lines_per_map"] == 1
     assert info["jobs"][0]["counters"][0]["ccslam"]["map tasks"] == 8
     summary = capsys.readouterr().out
+    launched = job1["map_tasks"]["launched"]
+    assert f"map tasks 8 planned / {launched} launched, reduce tasks 4 planned / " in summary
     assert "robot 1: master" in summary
     assert "global map:" in summary
     # the logs' folder holds the simulation's truth: the run is scored and keeps a copy
@@ -201,5 +212,18 @@ def test_run_on_an_unreachable_hadoop_fails_cleanly(
         ]
     )
     assert code == 1
-    assert "job 1 (local maps) failed on the hadoop runner" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    # the first hadoop call fails: the one that puts the run's local inputs into HDFS
+    assert "cannot put the run's inputs into hdfs:///tmp/ccslam/run." in err
+    assert "is the cluster up?" in err
+    assert not out.exists()
+
+
+def test_run_rejects_lines_per_map_below_one(
+    tmp_path: Path, small_logs: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    args = ["run", str(small_logs), "--out", str(out), "--runner", "hadoop"]
+    assert main([*args, "--lines-per-map", "0"]) == 1
+    assert "--lines-per-map must be at least 1, got 0" in capsys.readouterr().err
     assert not out.exists()

@@ -107,8 +107,39 @@ def test_pipeline_over_hdfs_equals_inline_byte_for_byte(
     )
     assert job1["application_ids"]
     assert job2["application_ids"]
-    assert job1["map_tasks"] == 8  # one container per manifest line (NLineInputFormat)
-    assert job1["reduce_tasks"] == 4
-    assert job2["map_tasks"] == 3  # one per follower
-    assert job2["reduce_tasks"] == 1
+    # one container per manifest line (NLineInputFormat), one reducer per robot
+    assert job1["map_tasks"] == {"planned": 8, "launched": 8}
+    assert job1["reduce_tasks"] == {"planned": 4, "launched": 4}
+    assert job2["map_tasks"] == {"planned": 3, "launched": 3}  # one per follower
+    assert job2["reduce_tasks"] == {"planned": 1, "launched": 1}
     assert job1["counters"][0]["ccslam"]["map tasks"] == 8
+
+
+def test_lines_per_map_packs_manifest_lines_into_fewer_containers_same_bytes(
+    cluster_env: dict[str, str],
+    small_logs: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    for key in ("CCSLAM_HADOOP_BIN", "CCSLAM_HADOOP_STREAMING_JAR", "HADOOP_CONF_DIR"):
+        monkeypatch.setenv(key, cluster_env[key])
+    # 2 robots x 3 manifest lines: 6 map containers with K = 1, 2 with K = 3
+    logs = [str(small_logs / "robot-1.jsonl"), str(small_logs / "robot-2.jsonl")]
+    common = ["--particles", "3", "--tasks-per-robot", "3", "--seed", "2"]
+    runs = {"inline": ["--runner", "inline"]}
+    runs |= {f"k{k}": ["--runner", "hadoop", "--lines-per-map", str(k)] for k in (1, 3)}
+    for name, args in runs.items():
+        assert main(["run", *logs, "--out", str(tmp_path / name), *common, *args]) == 0, name
+
+    names = ["global_map.json", "local_maps/robot-1.json", "local_maps/robot-2.json"]
+    for name in names:
+        inline_bytes = (tmp_path / "inline" / name).read_bytes()
+        for k in (1, 3):
+            assert (tmp_path / f"k{k}" / name).read_bytes() == inline_bytes, (k, name)
+    for k, containers in ((1, 6), (3, 2)):
+        info = json.loads((tmp_path / f"k{k}" / "run.json").read_text())
+        assert info["parameters"]["lines_per_map"] == k
+        job1 = info["jobs"][0]
+        assert job1["map_tasks"] == {"planned": 6, "launched": containers}
+        assert job1["reduce_tasks"] == {"planned": 2, "launched": 2}
+        assert job1["counters"][0]["ccslam"]["map tasks"] == 6  # every manifest line ran
