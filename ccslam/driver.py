@@ -233,30 +233,35 @@ def hadoop_binaries() -> tuple[str | None, str | None]:
 def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     """mrjob switches common to both jobs.
 
-    On Hadoop, with no ``-c`` config of the user's, the tasks run this interpreter (the one
-    with numpy, scipy and mrjob) and find the project's cluster; a user's config decides
-    those itself. As that interpreter has mrjob, mrjob is not zipped and shipped to the
-    tasks (``--no-bootstrap-mrjob``: one upload less per job, and the tasks import mrjob's
-    cached bytecode); and on Python 3.11 its ``import distutils`` takes the standard
-    library's instead of setuptools' shim (0.15 CPU-s less per task process). The library
-    always travels as a zip on ``py_files``: a task's job script is a symlink into YARN's
-    file cache, so its folder is not importable.
+    The library travels to the tasks as a zip: a task's job script is a symlink into
+    YARN's file cache, so its folder is not importable. On Hadoop, with no ``-c`` config of
+    the user's, the tasks run this interpreter (the one with numpy, scipy and mrjob) and
+    find the project's cluster; a user's config decides those itself (and gets the zip on
+    mrjob's ``py_files``). This interpreter has mrjob, so mrjob is not zipped and shipped
+    (``--no-bootstrap-mrjob``: the tasks import its cached bytecode), and the zip is a plain
+    side file on ``PYTHONPATH``: without ``py_files`` or bootstrap mrjob writes no setup
+    wrapper, so each task process starts Python directly, not through ``sh`` and a
+    lock-taking Python. On Python 3.11 the tasks' ``import distutils`` takes the standard
+    library's instead of setuptools' shim (0.15 CPU-s less per task process).
     """
     args = ["-r", cfg.runner]
     for c in cfg.conf_paths:
         args += ["-c", c]
-    if cfg.runner != "inline":
+    own_hadoop = cfg.runner == "hadoop" and not cfg.conf_paths
+    if own_hadoop:
+        args += ["--files", f"{lib_zip}#ccslam.zip", "--cmdenv", "PYTHONPATH=ccslam.zip"]
+    elif cfg.runner != "inline":
         args += ["--py-files", lib_zip]
+    if own_hadoop:
+        hadoop_bin, jar = hadoop_binaries()
+        args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
+        if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
+            args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
+        if hadoop_bin:
+            args += ["--hadoop-bin", hadoop_bin]
+        if jar:
+            args += ["--hadoop-streaming-jar", jar]
     if cfg.runner == "hadoop":
-        if not cfg.conf_paths:
-            hadoop_bin, jar = hadoop_binaries()
-            args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
-            if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
-                args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
-            if hadoop_bin:
-                args += ["--hadoop-bin", hadoop_bin]
-            if jar:
-                args += ["--hadoop-streaming-jar", jar]
         args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam"]
     return args + list(cfg.extra_args)
 
