@@ -7,25 +7,35 @@ them less than wall time.
     .venv/bin/python benchmarks/bench_fastslam2.py                # everything
     .venv/bin/python benchmarks/bench_fastslam2.py throughput landmarks
     .venv/bin/python benchmarks/bench_fastslam2.py accuracy --scenarios grid100-4robots
+    .venv/bin/python benchmarks/bench_fastslam2.py gate --scenarios small-4robots \
+        grid100-4robots --splits 100x1 10x10 1x100 --seeds 3
+    .venv/bin/python benchmarks/bench_fastslam2.py gate --scenarios /tmp/mrclam7  # imported
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import platform
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 from ccslam import metrics
-from ccslam.fastslam2 import dead_reckoning, run_filter, run_island
-from ccslam.geometry import motion_step, range_bearing
-from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
+from ccslam.fastslam2 import run_filter, run_island, run_islands
+from ccslam.geometry import range_bearing
+from ccslam.islands import IslandStreams
+from ccslam.landmark_ekf import GATE_CHI2
+from ccslam.logio import read_log
+from ccslam.mapio import read_truth
+from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise, Truth
 from ccslam.scenario import load_scenario
-from ccslam.sim import simulate
+from ccslam.schedule import dead_reckoning
+from ccslam.sim import circle_log, simulate
 
 
 def machine() -> str:
@@ -50,51 +60,6 @@ def cpu_time(fn: Callable[[], object], repeat: int = 1) -> float:
         fn()
         best = min(best, time.process_time() - t0)
     return float(best)
-
-
-def circle_log(
-    *,
-    n_landmarks: int,
-    duration: float,
-    dt: float = 0.1,
-    v: float = 1.0,
-    w: float = 0.1,
-    max_range: float = 20.0,
-    sigma_v: float = 0.1,
-    sigma_w: float = 0.02,
-    sigma_range: float = 0.3,
-    sigma_bearing: float = float(np.deg2rad(2.0)),
-    spread: float = 15.0,
-    seed: int = 0,
-) -> tuple[RobotLog, np.ndarray, np.ndarray]:
-    """A robot on a circle among random landmarks, one scan per odometry record."""
-    rng = np.random.default_rng(seed)
-    radius = v / w
-    xy = rng.uniform(-spread, spread, (n_landmarks, 2)) + np.array([0.0, radius])
-    n = round(duration / dt)
-    t = dt * np.arange(n + 1)
-    poses = np.zeros((n + 1, 3))
-    for i in range(n):
-        poses[i + 1] = motion_step(poses[i], v, w, dt)
-    r, b = range_bearing(poses[:, None, :], xy[None, :, :])
-    si, li = np.nonzero(r < max_range)
-    m = si.size
-    log = RobotLog(
-        header=LogHeader(1, MotionNoise(sigma_v, sigma_w), SensorNoise(sigma_range, sigma_bearing)),
-        odom_t=t[:-1],
-        odom_v=v + sigma_v * rng.standard_normal(n),
-        odom_w=w + sigma_w * rng.standard_normal(n),
-        lm_t=t[si],
-        lm_sig=li.astype(np.int64),
-        lm_range=r[si, li] + sigma_range * rng.standard_normal(m),
-        lm_bearing=b[si, li] + sigma_bearing * rng.standard_normal(m),
-        rb_t=np.zeros(0),
-        rb_other=np.zeros(0, dtype=np.int64),
-        rb_range=np.zeros(0),
-        rb_bearing=np.zeros(0),
-        source="<circle>",
-    )
-    return log, np.column_stack([t, poses]), xy
 
 
 # ---------------------------------------------------------------------- sections
@@ -241,16 +206,34 @@ def baselines() -> None:
         print(f"| {key} | {a[0]:.3f} | {a[1]:.3f} |")
 
 
+def circle_scene_log(seed: int) -> tuple[RobotLog, np.ndarray, np.ndarray]:
+    """The circle scene: 1 m/s and 0.1 rad/s for 50 s among 32 landmarks, 20 m range."""
+    return circle_log(
+        seed,
+        duration=50.0,
+        w=0.1,
+        n_landmarks=32,
+        spread=15.0,
+        around_centre=True,
+        max_range=20.0,
+        sigma_v=0.1,
+        sigma_w=0.02,
+        sigma_range=0.3,
+        sigma_bearing=float(np.deg2rad(2.0)),
+        draw_order="odometry-first",
+    )
+
+
 def circle_scene() -> None:
     print("\n## A PythonRobotics-style scene in our terms (not its code, not its data)")
     print("circle at 1 m/s and 0.1 rad/s for 50 s, dt 0.1 s, 32 landmarks, 20 m range, P = 100")
-    log, truth, xy = circle_log(n_landmarks=32, duration=50.0)
+    log, truth, xy = circle_scene_log(0)
     steps = np.unique(log.lm_t).size
     print(f"{log.lm_t.size} observations at {steps} times ({log.lm_t.size / steps:.1f} a step)")
     print("| seed | CPU s | ms / step | updates / s | ATE (m) | landmark RMSE (m) |")
     print("|---|---|---|---|---|---|")
     for seed in range(3):
-        lg, truth, xy = circle_log(n_landmarks=32, duration=50.0, seed=seed)
+        lg, truth, xy = circle_scene_log(seed)
         t0 = time.process_time()
         m = run_island(lg, 100, np.random.default_rng(seed))
         sec = time.process_time() - t0
@@ -262,14 +245,56 @@ def circle_scene() -> None:
         )
 
 
+def logs_and_truth(name: str) -> tuple[list[RobotLog], Truth]:
+    """A scenario simulated, or a folder of logs and its ``truth.json`` (an imported set)."""
+    folder = Path(name)
+    if folder.is_dir():
+        logs = [read_log(f) for f in sorted(folder.glob("robot-*.jsonl"))]
+        return logs, read_truth(folder / "truth.json")
+    sim = simulate(load_scenario(name))
+    return list(sim.logs), sim.truth
+
+
+def gate(scenarios: list[str], splits: list[tuple[int, int]], seeds: int) -> None:
+    """The chosen maps with the gate and without it, on scenarios or imported log folders."""
+    print(f"\n## The gate ({seeds} seeds x every robot per row; islands batched)")
+    print("| scenario | M x K | gate | mean landmark RMSE (m) | median | gated, chosen |")
+    print("|---|---|---|---|---|---|")
+    for name in scenarios:
+        logs, truth = logs_and_truth(name)
+        for M, K in splits:
+            for g in (GATE_CHI2, math.inf):
+                rmse, gated = [], []
+                for seed in range(seeds):
+                    for lg in logs:
+                        streams = [
+                            IslandStreams(
+                                np.random.default_rng([seed, lg.robot, task, 0]),
+                                np.random.default_rng([seed, lg.robot, task, 1]),
+                            )
+                            for task in range(M)
+                        ]
+                        maps = run_islands(lg, K, streams, gate=g)
+                        best = max(maps, key=lambda m: m.log_weight)
+                        rmse.append(metrics.landmark_rmse(best, truth, lg.robot))
+                        gated.append(best.counts["gated"] / lg.lm_t.size)
+                label = f"{g:.2f}" if math.isfinite(g) else "none"
+                print(
+                    f"| {name} | {M} x {K} | {label} | {np.mean(rmse):.3f} | "
+                    f"{np.median(rmse):.3f} | {100 * np.mean(gated):.2f} % |",
+                    flush=True,
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "sections",
         nargs="*",
         default=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy"],
-        choices=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy"],
+        choices=["throughput", "landmarks", "islands", "circle", "baselines", "accuracy", "gate"],
     )
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per row of gate")
     parser.add_argument("--scenarios", nargs="+", default=["grid100-4robots", "grid300-4robots"])
     parser.add_argument(
         "--splits",
@@ -291,6 +316,8 @@ def main() -> None:
             circle_scene()
         elif section == "baselines":
             baselines()
+        elif section == "gate":
+            gate(args.scenarios, splits, args.seeds)
         else:
             accuracy(args.scenarios, splits)
 

@@ -42,3 +42,7 @@ class DatasetError(CcslamError):
 
 class OutputError(CcslamError):
     """An output file or folder cannot be written, or would replace what ccslam did not write."""
+
+
+class FactorError(CcslamError):
+    """Logs or times from which the factor-graph problem cannot be built."""
