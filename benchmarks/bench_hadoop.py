@@ -194,7 +194,7 @@ def one_run(side: str, tree: Path | None, tmp: Path, run_args: list[str]) -> dic
     texts, tasks = job_texts(jobs)
     calls, kinds = trace_counts(trace)
     client = child1.ru_utime + child1.ru_stime - child0.ru_utime - child0.ru_stime
-    figs = {
+    figs: dict[str, Any] = {
         "wall": wall,
         "containers": used.pop("containers", 0.0),
         "daemons": sum(used.values()),
