@@ -72,7 +72,11 @@ HH="\$(cd "\$(dirname "\$(readlink -f "\$0")")/.." && pwd)"
 export HADOOP_HOME="\$HH" HADOOP_MAPRED_HOME="\$HH"
 export HADOOP_CONF_DIR="\${HADOOP_CONF_DIR:-\$HH/etc/hadoop}" HADOOP_LOG_DIR="\${HADOOP_LOG_DIR:-\$HH/logs}"
 export JAVA_HOME="\${CCSLAM_HADOOP_JAVA_HOME:-$HADOOP_JAVA}"
-CP="\$HADOOP_CONF_DIR:\$HH/share/hadoop/web:\$HH/share/hadoop/lib/*:\$HH/share/hadoop/tools/lib/*"
+# The jars first, as in hadoop/cluster's class-data sharing archive (mapped when it exists); the
+# configuration (no jar holds a *-site.xml or log4j.properties) and the HDFS web apps after them.
+CP="\$HH/share/hadoop/lib/*:\$HH/share/hadoop/tools/lib/*:\$HADOOP_CONF_DIR:\$HH/share/hadoop/web"
+CDS=()
+[[ -f "\$HH/share/hadoop/cds/hadoop.jsa" ]] && CDS=(-XX:SharedArchiveFile="\$HH/share/hadoop/cds/hadoop.jsa")
 cmd="\${1:-}"; shift || true
 case "\$cmd" in
   fs|dfs)          C=org.apache.hadoop.fs.FsShell ;;
@@ -93,12 +97,19 @@ case "\$cmd" in
                    exit 1 ;;
   *)               C="\$cmd" ;;
 esac
-exec "\$JAVA_HOME/bin/java" \${HADOOP_HEAPSIZE:+-Xmx\$HADOOP_HEAPSIZE} $JVM_FAST $JPMS \\
-  -XX:+DisplayVMOutputToStderr -Djava.net.preferIPv4Stack=true \\
-  -Dhadoop.home.dir="\$HH" -Dhadoop.log.dir="\$HADOOP_LOG_DIR" -Dyarn.log.dir="\$HADOOP_LOG_DIR" \\
-  -Dlog4j.configuration="file:\$HADOOP_CONF_DIR/log4j.properties" \\
-  -Dhadoop.root.logger="\${HADOOP_ROOT_LOGGER:-INFO,console}" \\
-  \${HADOOP_OPTS:-} -cp "\$CP" "\$C" "\$@"
+JAVA=("\$JAVA_HOME/bin/java" \${HADOOP_HEAPSIZE:+-Xmx\$HADOOP_HEAPSIZE} $JVM_FAST "\${CDS[@]}" $JPMS
+  -XX:+DisplayVMOutputToStderr -Djava.net.preferIPv4Stack=true
+  -Dhadoop.home.dir="\$HH" -Dhadoop.log.dir="\$HADOOP_LOG_DIR" -Dyarn.log.dir="\$HADOOP_LOG_DIR"
+  -Dlog4j.configuration="file:\$HADOOP_CONF_DIR/log4j.properties"
+  -Dhadoop.root.logger="\${HADOOP_ROOT_LOGGER:-INFO,console}"
+  \${HADOOP_OPTS:-} -cp "\$CP" "\$C" "\$@")
+[[ -n "\${CCSLAM_HADOOP_TRACE:-}" ]] || exec "\${JAVA[@]}"
+# CCSLAM_HADOOP_TRACE=FILE: append "START END SUBCOMMAND ARGS..." (epoch seconds) per call
+start=\$(date +%s.%N)
+"\${JAVA[@]}"
+rc=\$?
+echo "\$start \$(date +%s.%N) \$cmd \$*" >>"\$CCSLAM_HADOOP_TRACE"
+exit \$rc
 EOF
   chmod +x "$HH/bin/hadoop"
 }
@@ -126,9 +137,10 @@ EOF
 
 # write_config CONF_DIR SOURCE < lines: *-site.xml, capacity-scheduler.xml and log4j.properties
 # from FILE.XML_name=value lines (a later line for the same property wins); the task JVMs'
-# options get this file's JVM flags appended. SOURCE names the lines' origin in each file.
+# options get this file's JVM flags appended, and MORE_FLAGS if given. SOURCE names the lines'
+# origin in each file. write_config CONF_DIR SOURCE [MORE_FLAGS]
 write_config() {
-  local conf="$1" source="$2" writer
+  local conf="$1" source="$2" more="${3:-}" writer
   mkdir -p "$conf"
   writer="$(cat <<'PY'
 import re, sys
@@ -153,7 +165,7 @@ for name, props in files.items():
         out.write("</configuration>\n")
 PY
 )"
-  python3 -c "$writer" "$conf" "$JVM_FAST $JPMS" "$source" || die "writing $conf failed"
+  python3 -c "$writer" "$conf" "$JVM_FAST${more:+ $more} $JPMS" "$source" || die "writing $conf failed"
   cat >"$conf/log4j.properties" <<'EOF'
 # Written by hadoop/lib.sh. Everything goes to stderr: mrjob parses the client's stderr for
 # the application id, progress and counters, and reads the first stdout line of 'hadoop version'.
