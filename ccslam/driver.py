@@ -8,17 +8,20 @@ job 1's output files to job 2 as its input and as side files, and writes
 
 - ``DIR/global_map.json`` and ``DIR/local_maps/robot-<id>.json`` (the format spec),
 - ``DIR/run.json``: parameters, runner, versions, and per job its wall time, task counts
-  and counters (job 2's also ``pairs_skipped``),
+  (planned, and launched by the runner) and counters (job 2's also ``pairs_skipped``),
 
 all into a folder beside ``DIR`` that is renamed to ``DIR`` only when everything is done.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import logging
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -30,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from ccslam import __version__, defaults
-from ccslam.errors import PipelineError
+from ccslam.errors import PipelineError, UsageError
 from ccslam.logio import read_log, read_log_stream
 from ccslam.mapio import (
     candidate_from_dict,
@@ -39,9 +42,16 @@ from ccslam.mapio import (
     write_global_map,
     write_local_map,
 )
+from ccslam.options import LogSize, check_memory, check_mrjob_confs, machine_memory_bytes
 from ccslam.outputs import write_bytes
-from ccslam.pipeline import PAIRS_SKIPPED, STATUS_DONE, job2_lines, manifest_lines
-from ccslam.progress import TaskProgress
+from ccslam.pipeline import (
+    FAIL_FIRST_ATTEMPT,
+    PAIRS_SKIPPED,
+    STATUS_DONE,
+    job2_lines,
+    manifest_lines,
+)
+from ccslam.progress import TaskProgress, launched_tasks
 from ccslam.records import GlobalMap, LocalMap
 
 log = logging.getLogger(__name__)
@@ -62,9 +72,26 @@ class RunConfig:
     seed: int = defaults.SEED
     overlap_threshold: int = defaults.OVERLAP_THRESHOLD
     refine: str = defaults.REFINE
+    lines_per_map: int = 1  # manifest lines per map task of job 1 on Hadoop
     conf_paths: tuple[str, ...] = ()
     hadoop_tmp_dir: str | None = None
     extra_args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class TaskCount:
+    """Tasks of one kind (map or reduce) of one job.
+
+    ``planned``: what the run asks for (job 1's map tasks: the manifest's lines, the paper's
+    one per island; its reduce tasks: one per robot). ``launched``: the task processes the
+    runner started: Hadoop's ``Launched map tasks`` / ``Launched reduce tasks`` counters;
+    on mrjob's inline and local runners, which ignore ``NLineInputFormat`` and
+    ``mapreduce.job.reduces``, the tasks they split the input into. ``None`` when the
+    runner did not tell.
+    """
+
+    planned: int
+    launched: int | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,8 +100,8 @@ class JobReport:
 
     name: str
     seconds: float
-    map_tasks: int
-    reduce_tasks: int
+    map_tasks: TaskCount
+    reduce_tasks: TaskCount
     counters: list[dict[str, dict[str, int]]]
     application_ids: tuple[str, ...] = ()
 
@@ -98,6 +125,7 @@ class _Log:
     robot: int
     uri: str
     task_name: str  # its name in a task's working folder
+    size: LogSize
 
 
 def _is_uri(path: str) -> bool:
@@ -152,24 +180,36 @@ def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]
     for p in paths:
         if _is_uri(p):
             found.extend(_read_uri_logs(p, hadoop_bin))
-            continue
-        path = Path(p)
-        if path.is_dir():
-            files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
-            if not files:
-                raise PipelineError(f"{p}: folder holds no *.jsonl or *.jsonl.gz log")
-            found.extend((str(f), read_log(f)) for f in files)
-        elif path.exists():
-            found.append((p, read_log(path)))
         else:
-            raise PipelineError(f"{p}: no such log file or folder")
+            found.extend((str(f), read_log(f)) for f in log_files(p))
     owners: dict[int, str] = {}
+    sizes: dict[int, LogSize] = {}
     for uri, robot_log in found:
         claim_robot(owners, robot_log.robot, uri)
+        sizes[robot_log.robot] = LogSize.of(uri, robot_log)
     return [
-        _Log(rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}")
+        _Log(rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}", sizes[rid])
         for rid, uri in sorted(owners.items())
     ]
+
+
+def log_files(given: str) -> list[Path]:
+    """The log file ``given`` names, or the ``*.jsonl`` / ``*.jsonl.gz`` logs of the folder.
+
+    Raises
+    ------
+    PipelineError
+        When ``given`` does not exist or is a folder with no log.
+    """
+    path = Path(given)
+    if path.is_dir():
+        files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
+        if not files:
+            raise PipelineError(f"{given}: folder holds no *.jsonl or *.jsonl.gz log")
+        return files
+    if not path.exists():
+        raise PipelineError(f"{given}: no such log file or folder")
+    return [path]
 
 
 def claim_robot(owners: dict[int, str], robot: int, uri: str) -> None:
@@ -218,33 +258,50 @@ def hadoop_binaries() -> tuple[str | None, str | None]:
     return hadoop_bin, jar
 
 
-def _runner_args(cfg: RunConfig, lib_zip: Path) -> list[str]:
+def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     """mrjob switches common to both jobs.
 
-    On Hadoop, with no ``-c`` config of the user's, the tasks run this interpreter (the one
-    with numpy, scipy and mrjob) and find the project's cluster; a user's config decides
-    those itself. The library always travels as a zip on ``py_files``: a task's job
-    script is a symlink into YARN's file cache, so its folder is not importable.
+    The library travels to the tasks as a zip: a task's job script is a symlink into
+    YARN's file cache, so its folder is not importable. On Hadoop, with no ``-c`` config of
+    the user's, the tasks run this interpreter (the one with numpy, scipy and mrjob) and
+    find the project's cluster; a user's config decides those itself (and gets the zip on
+    mrjob's ``py_files``). This interpreter has mrjob, so mrjob is not zipped and shipped
+    (``--no-bootstrap-mrjob``: the tasks import its cached bytecode), and the zip is a plain
+    side file on ``PYTHONPATH``: without ``py_files`` or bootstrap mrjob writes no setup
+    wrapper, so each task process starts Python directly, not through ``sh`` and a
+    lock-taking Python. On Python 3.11 the tasks' ``import distutils`` takes the standard
+    library's instead of setuptools' shim (0.15 CPU-s less per task process).
     """
-    args = ["-r", cfg.runner]
+    # a failed job's temporary files hold copies of the logs: removed like a finished job's
+    args = ["-r", cfg.runner, "--cleanup-on-failure", "TMP"]
     for c in cfg.conf_paths:
         args += ["-c", c]
-    if cfg.runner != "inline":
-        args += ["--py-files", str(lib_zip)]
+    own_hadoop = cfg.runner == "hadoop" and not cfg.conf_paths
+    if own_hadoop:
+        args += ["--files", f"{lib_zip}#ccslam.zip", "--cmdenv", "PYTHONPATH=ccslam.zip"]
+    elif cfg.runner != "inline":
+        args += ["--py-files", lib_zip]
+    if own_hadoop:
+        hadoop_bin, jar = hadoop_binaries()
+        args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
+        if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
+            args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
+        if hadoop_bin:
+            args += ["--hadoop-bin", hadoop_bin]
+        if jar:
+            args += ["--hadoop-streaming-jar", jar]
     if cfg.runner == "hadoop":
-        if not cfg.conf_paths:
-            hadoop_bin, jar = hadoop_binaries()
-            args += ["--python-bin", sys.executable]
-            if hadoop_bin:
-                args += ["--hadoop-bin", hadoop_bin]
-            if jar:
-                args += ["--hadoop-streaming-jar", jar]
         args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam"]
+    failing = os.environ.get(FAIL_FIRST_ATTEMPT)
+    if failing:  # the test switch reaches Hadoop's tasks only through the job's environment
+        args += ["--cmdenv", f"{FAIL_FIRST_ATTEMPT}={failing}"]
     return args + list(cfg.extra_args)
 
 
 def _counter(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
-    return sum(c.get(group, {}).get(name, 0) for c in counters)
+    """A counter summed over the steps; Hadoop names some groups with a trailing blank
+    (``"Job Counters "``)."""
+    return sum(v.get(name, 0) for c in counters for g, v in c.items() if g.strip() == group)
 
 
 def _run_runner(runner: Any, what: str, runner_name: str) -> None:
@@ -258,13 +315,55 @@ def _run_runner(runner: Any, what: str, runner_name: str) -> None:
         runner.run()
     except (StepFailedException, OSError, subprocess.CalledProcessError) as exc:
         hint = " (is the cluster up? hadoop/cluster status)" if runner_name == "hadoop" else ""
-        raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {exc}") from exc
+        cause = _task_error(runner) if runner_name == "local" else None
+        why = f"a task failed: {cause}" if cause else str(exc)
+        raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {why}") from exc
 
 
-def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> JobReport:
-    """A job's figures; task counts from Hadoop's counters where the runner has them,
-    else the planned ones (mrjob's inline and local runners count no tasks)."""
+def _task_error(runner: Any) -> str | None:
+    """The ccslam error a failed task of mrjob's local runner ended with, if one did.
+
+    Each task's stderr is a file in the runner's temporary folder,
+    ``step/STEP/TYPE/TASK/stderr``; a ccslam error ends it as ``ccslam.errors.NAME: text``.
+    """
+    tmp = Path(runner._get_local_tmp_dir())  # mrjob 0.7.4's sim runner layout
+    for stderr in sorted(tmp.glob("step/*/*/*/stderr")):
+        with contextlib.suppress(OSError, UnicodeDecodeError):
+            for line in reversed(stderr.read_text().splitlines()):
+                if line.startswith("ccslam.errors.") and ": " in line:
+                    return line.split(": ", 1)[1]
+    return None
+
+
+@contextlib.contextmanager
+def _make_runner(job: Any, runner_name: str) -> Iterator[Any]:
+    """``job.make_runner()``; on the local runner, the lock file that mrjob's task wrapper
+    script makes in ``/tmp`` (``wrapper.lock.JOB_KEY``, a name it fixes) goes with it."""
+    with job.make_runner() as runner:
+        try:
+            yield runner
+        finally:
+            if runner_name == "local":
+                with contextlib.suppress(OSError):
+                    os.unlink(f"/tmp/wrapper.lock.{runner.get_job_key()}")
+
+
+def _launched(runner: Any, runner_name: str, counters: list[dict[str, dict[str, int]]]) -> Any:
+    """Map and reduce task processes the runner started (see :class:`TaskCount`)."""
+    if runner_name != "hadoop":
+        return launched_tasks(runner, "mapper"), launched_tasks(runner, "reducer")
+    return tuple(
+        _counter(counters, "Job Counters", f"Launched {kind} tasks") if counters else None
+        for kind in ("map", "reduce")
+    )
+
+
+def _report(
+    name: str, seconds: float, runner: Any, runner_name: str, planned: tuple[int, int]
+) -> JobReport:
+    """A job's figures: wall time, planned and launched tasks, counters, YARN ids."""
     counters = runner.counters()
+    launched_maps, launched_reduces = _launched(runner, runner_name, counters)
     app_ids = sorted(
         {
             str(li["step"]["application_id"])
@@ -275,8 +374,8 @@ def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> 
     return JobReport(
         name=name,
         seconds=seconds,
-        map_tasks=_counter(counters, "Job Counters", "Launched map tasks") or maps,
-        reduce_tasks=_counter(counters, "Job Counters", "Launched reduce tasks") or reduces,
+        map_tasks=TaskCount(planned[0], launched_maps),
+        reduce_tasks=TaskCount(planned[1], launched_reduces),
         counters=counters,
         application_ids=tuple(app_ids),
     )
@@ -284,14 +383,15 @@ def _report(name: str, seconds: float, runner: Any, maps: int, reduces: int) -> 
 
 @dataclass(frozen=True, slots=True)
 class _Plan:
-    """What both jobs are given: the checked logs, the master, the inputs, the switches."""
+    """What both jobs are given: the checked logs, the master, the inputs (local paths, or
+    ``hdfs://`` URIs once staged) and the planned map tasks of job 1."""
 
     logs: tuple[_Log, ...]
     master: int
-    manifest: Path
-    job2_input: Path
+    manifest: str
+    job2_input: str
+    lib_zip: str
     tasks: int  # manifest lines: job 1's planned map tasks
-    base: tuple[str, ...]  # mrjob switches common to both jobs
 
     @property
     def robots(self) -> list[int]:
@@ -301,14 +401,31 @@ class _Plan:
 def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     """Check the logs and the options, write both jobs' inputs into ``workdir``."""
     if cfg.runner not in RUNNERS:
-        raise PipelineError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+        raise UsageError(f"--runner must be one of {RUNNERS}, got {cfg.runner!r}")
+    if cfg.lines_per_map < 1:
+        raise UsageError(f"--lines-per-map must be at least 1, got {cfg.lines_per_map}")
+    if cfg.lines_per_map != 1 and cfg.runner != "hadoop":
+        log.warning(
+            "--lines-per-map %d has no effect on the %s runner: mrjob splits the manifest "
+            "into about 2 tasks per core there",
+            *(cfg.lines_per_map, cfg.runner),
+        )
+    check_mrjob_confs(cfg.conf_paths, cfg.runner)
     logs = find_logs(cfg.logs, hadoop_binaries()[0] if cfg.runner == "hadoop" else None)
     if not logs:
         raise PipelineError("no logs given")
     robots = [lg.robot for lg in logs]
     master = robots[0] if cfg.master is None else cfg.master
     if master not in robots:
-        raise PipelineError(f"--master {master} is not among the logs' robots {robots}")
+        raise UsageError(f"--master {master} is not among the logs' robots {robots}")
+    _check_shippable([lg.uri for lg in logs if _is_uri(lg.uri)] + [str(workdir)])
+    if cfg.runner != "hadoop":  # on Hadoop a map task's memory is the cluster's to give
+        check_memory(
+            [lg.size for lg in logs],
+            particles=cfg.particles,
+            tasks_per_robot=cfg.tasks_per_robot,
+            memory_bytes=machine_memory_bytes(),
+        )
     lines = manifest_lines(
         {lg.robot: lg.task_name for lg in logs},
         particles=cfg.particles,
@@ -318,10 +435,111 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     write_bytes(manifest, ("\n".join(lines) + "\n").encode())
     write_bytes(job2_input, ("\n".join(job2_lines(robots, master)) + "\n").encode())
     if cfg.refine not in defaults.REFINE_MODES:
-        raise PipelineError(f"--refine must be one of {defaults.REFINE_MODES}, got {cfg.refine!r}")
-    base = [*_runner_args(cfg, build_library_zip(workdir)), "--seed", str(cfg.seed)]
-    base += ["--refine", cfg.refine]
-    return _Plan(tuple(logs), master, manifest, job2_input, len(lines), tuple(base))
+        raise UsageError(f"--refine must be one of {defaults.REFINE_MODES}, got {cfg.refine!r}")
+    local = tuple(
+        lg if _is_uri(lg.uri) else dataclasses.replace(lg, uri=os.path.abspath(lg.uri))
+        for lg in logs
+    )
+    lib_zip = str(build_library_zip(workdir))
+    return _Plan(local, master, str(manifest), str(job2_input), lib_zip, len(lines))
+
+
+@contextlib.contextmanager
+def _staged_on_hdfs(cfg: RunConfig, plan: _Plan, workdir: Path) -> Iterator[_Plan]:
+    """The plan with every local input in HDFS: put there by one ``hadoop fs -put`` of a
+    folder of links (and removed at the end), where mrjob would make one call per file
+    and job (the library zip twice per job). Logs already in HDFS stay where they are."""
+    from mrjob.fs.hadoop import HadoopFilesystem
+
+    hadoop_bin = hadoop_binaries()[0]
+    fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
+    stage = workdir / "hdfs"
+    stage.mkdir()
+    links = {lg.task_name: lg.uri for lg in plan.logs if not _is_uri(lg.uri)}
+    links |= {"manifest.txt": plan.manifest, "job2-input.txt": plan.job2_input}
+    links["ccslam.zip"] = plan.lib_zip
+    for name, path in links.items():
+        (stage / name).symlink_to(path)
+    parent = (cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam").rstrip("/")
+    home = f"{parent}/run.{time.strftime('%Y%m%d.%H%M%S')}.{os.getpid()}"
+    try:
+        fs.invoke_hadoop(["fs", "-mkdir", "-p", parent])
+        fs.invoke_hadoop(["fs", "-put", str(stage), home])
+    except (OSError, subprocess.CalledProcessError) as exc:
+        hint = " (is the cluster up? hadoop/cluster status)"
+        raise PipelineError(f"cannot put the run's inputs into {home}{hint}: {exc}") from exc
+    try:
+        yield _Plan(
+            tuple(
+                dataclasses.replace(lg, uri=f"{home}/{lg.task_name}")
+                if lg.task_name in links
+                else lg
+                for lg in plan.logs
+            ),
+            plan.master,
+            f"{home}/manifest.txt",
+            f"{home}/job2-input.txt",
+            f"{home}/ccslam.zip",
+            plan.tasks,
+        )
+    finally:
+        try:
+            fs.invoke_hadoop(["fs", "-rm", "-r", "-f", "-skipTrash", home])
+        except (OSError, subprocess.CalledProcessError) as exc:
+            log.warning("could not remove the run's inputs from %s: %s", home, exc)
+
+
+def _output(job: Any, runner: Any, hadoop: bool) -> Iterator[tuple[Any, Any]]:
+    """A finished job's output records; on Hadoop read by one ``hadoop fs -text`` of its
+    ``part-*`` files (mrjob's ``cat_output`` lists the folder, then reads file by file)."""
+    if not hadoop:
+        return iter(job.parse_output(runner.cat_output()))
+    glob = f"{runner.get_output_dir().rstrip('/')}/part-*"
+    return iter(
+        job.parse_output(
+            [runner.fs.hadoop.invoke_hadoop(["fs", "-text", glob], return_stdout=True)]
+        )
+    )
+
+
+#: what mrjob cannot carry in a path it ships (``--files PATH#NAME``, comma-separated lists)
+_UNSHIPPABLE = "#,"
+
+
+def _check_shippable(paths: Sequence[str]) -> None:
+    """Refuse a URI or the scratch folder whose path mrjob cannot ship, naming it.
+
+    (A local log whose path mrjob cannot carry goes through a link: :func:`_ship_names`.)
+    """
+    for path in paths:
+        bad = sorted({c for c in path if c in _UNSHIPPABLE})
+        if bad:
+            what = "the scratch folder (from TMPDIR)" if not _is_uri(path) else "the log"
+            raise PipelineError(
+                f"{path}: {what} holds {' and '.join(repr(c) for c in bad)}, which mrjob "
+                "cannot carry in a path it ships to the tasks; rename or move it"
+            )
+
+
+#: a local path mrjob ships as it is; any other goes through a link of a plain name
+_PLAIN_PATH = re.compile(r"[A-Za-z0-9._/+-]+")
+
+
+def _ship_names(logs: Sequence[_Log], workdir: Path) -> list[str]:
+    """mrjob ``--files`` switches for the logs: a URI or a plain path as it is, any other
+    local path through a link of a plain name in ``workdir`` (so that any character of
+    the path is carried, ``#`` and ``,`` included)."""
+    links = workdir / "shipped"
+    links.mkdir(exist_ok=True)
+    files: list[str] = []
+    for lg in logs:
+        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
+        if not _is_uri(uri) and not _PLAIN_PATH.fullmatch(uri):
+            link = links / lg.task_name
+            link.symlink_to(uri)
+            uri = str(link)
+        files += ["--files", f"{uri}#{lg.task_name}"]
+    return files
 
 
 def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, LocalMap]:
@@ -332,7 +550,7 @@ def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, L
         with TaskProgress(runner, plan.tasks, STATUS_DONE):
             _run_runner(runner, "job 1 (local maps)", cfg.runner)
     local_maps: dict[int, LocalMap] = {}
-    for robot, wire in job.parse_output(runner.cat_output()):
+    for robot, wire in _output(job, runner, cfg.runner == "hadoop"):
         local_maps[int(robot)] = candidate_from_dict(wire, f"robot {robot}").local_map
     missing = sorted(set(plan.robots) - set(local_maps))
     if missing:
@@ -342,27 +560,40 @@ def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, L
 
 def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
     """Run both jobs; ``workdir`` holds their inputs and the library zip meanwhile."""
+    plan = _plan(cfg, workdir)
+    if cfg.runner != "hadoop":
+        return _run_jobs(cfg, plan, workdir)
+    with _staged_on_hdfs(cfg, plan, workdir) as staged:
+        return _run_jobs(cfg, staged, workdir)
+
+
+def _run_jobs(cfg: RunConfig, plan: _Plan, workdir: Path) -> RunResult:
+    """Job 1 then job 2, over the plan's inputs."""
     from ccslam.jobs.global_map import GlobalMapJob
     from ccslam.jobs.local_maps import LocalMapsJob
 
-    plan = _plan(cfg, workdir)
     n = len(plan.robots)
+    base = [*_runner_args(cfg, plan.lib_zip), "--seed", str(cfg.seed), "--refine", cfg.refine]
+    if cfg.runner == "hadoop":  # the driver has just put the inputs into HDFS
+        base.append("--no-check-input-paths")
     # ---- job 1: local maps; the logs reach the tasks by mrjob's file shipping
-    files: list[str] = []
-    for lg in plan.logs:
-        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
-        files += ["--files", f"{uri}#{lg.task_name}"]
-    reduces = ["--jobconf", f"mapreduce.job.reduces={n}"]
-    job1 = LocalMapsJob([*plan.base, *files, *reduces, str(plan.manifest)])
+    files = _ship_names(plan.logs, workdir)
+    jobconf = [
+        *("--jobconf", f"mapreduce.job.reduces={n}"),
+        *("--jobconf", f"mapreduce.input.lineinputformat.linespermap={cfg.lines_per_map}"),
+    ]
+    job1 = LocalMapsJob([*base, *files, *jobconf, plan.manifest])
     per_task = cfg.particles // cfg.tasks_per_robot
     log.info(
-        "job 1/2 local maps: %d robots x %d map tasks of %d particle%s (%s runner)",
+        "job 1/2 local maps: %d robots x %d map tasks of %d particle%s (%s runner%s)",
         *(n, cfg.tasks_per_robot, per_task, "" if per_task == 1 else "s", cfg.runner),
+        f", {cfg.lines_per_map} manifest lines per container" if cfg.lines_per_map > 1 else "",
     )
     t0 = time.perf_counter()
-    with job1.make_runner() as runner1:
+    with _make_runner(job1, cfg.runner) as runner1:
         local_maps = _run_job1(cfg, plan, job1, runner1)
-        report1 = _report("local_maps", time.perf_counter() - t0, runner1, plan.tasks, n)
+        seconds = time.perf_counter() - t0
+        report1 = _report("local_maps", seconds, runner1, cfg.runner, (plan.tasks, n))
         log.info(
             "job 1/2 done in %.1f s: %s",
             report1.seconds,
@@ -375,17 +606,17 @@ def run_pipeline(cfg: RunConfig, workdir: Path) -> RunResult:
         if cfg.refine == "joint":  # the logs again, for the joint refinement
             side += files + [a for lg in plan.logs for a in ("--log", lg.task_name)]
         options = ["--master", str(plan.master), "--overlap-threshold", str(cfg.overlap_threshold)]
-        job2 = GlobalMapJob([*plan.base, *options, *side, str(plan.job2_input)])
+        job2 = GlobalMapJob([*base, *options, *side, plan.job2_input])
         log.info("job 2/2 global map: %d followers to align to master robot %d", n - 1, plan.master)
         t0 = time.perf_counter()
-        with job2.make_runner() as runner2:
+        with _make_runner(job2, cfg.runner) as runner2:
             _run_runner(runner2, "job 2 (global map)", cfg.runner)
-            docs = [doc for _, doc in job2.parse_output(runner2.cat_output())]
+            docs = [doc for _, doc in _output(job2, runner2, cfg.runner == "hadoop")]
             if len(docs) != 1:
                 raise PipelineError(f"job 2 produced {len(docs)} global maps, expected 1")
             global_map = global_map_from_dict(docs[0], "job 2 output")
-            tasks2 = max(n - 1, 1)
-            report2 = _report("global_map", time.perf_counter() - t0, runner2, tasks2, 1)
+            seconds = time.perf_counter() - t0
+            report2 = _report("global_map", seconds, runner2, cfg.runner, (max(n - 1, 1), 1))
     log.info("job 2/2 done in %.1f s: %d landmarks merged", report2.seconds, len(global_map.sig))
     return RunResult(global_map=global_map, local_maps=local_maps, jobs=(report1, report2))
 
@@ -441,6 +672,7 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
             "seed": cfg.seed,
             "overlap_threshold": cfg.overlap_threshold,
             "refine": cfg.refine,
+            "lines_per_map": cfg.lines_per_map,
         },
         "runner": cfg.runner,
         "refinement": refinement_info(result),
@@ -448,8 +680,11 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
             {
                 "name": j.name,
                 "seconds": round(j.seconds, 3),
-                "map_tasks": j.map_tasks,
-                "reduce_tasks": j.reduce_tasks,
+                "map_tasks": {"planned": j.map_tasks.planned, "launched": j.map_tasks.launched},
+                "reduce_tasks": {
+                    "planned": j.reduce_tasks.planned,
+                    "launched": j.reduce_tasks.launched,
+                },
                 "counters": j.counters,
                 "application_ids": list(j.application_ids),
                 **({"pairs_skipped": j.counter(*PAIRS_SKIPPED)} if j.name == "global_map" else {}),
