@@ -97,7 +97,7 @@ def _summary_line(name: str, robot_log: RobotLog) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from ccslam.driver import claim_robot, log_files
+    from ccslam.inputs import claim_robot, log_files
     from ccslam.logio import read_log
 
     bad = 0
@@ -135,10 +135,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from ccslam.driver import RunConfig, run_pipeline, write_outputs
+    from ccslam.driver import RunConfig, run_pipeline
     from ccslam.logio import write_log
     from ccslam.mapio import write_truth
     from ccslam.options import check_mrjob_confs
+    from ccslam.runrecord import write_outputs
 
     if args.particles % args.tasks_per_robot:
         raise UsageError(
@@ -406,6 +407,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_refine_args(p: Any) -> None:
+    """``run``'s ``--refine`` and ``--no-refine``."""
+    p.add_argument(
+        "--refine",
+        choices=defaults.REFINE_MODES,
+        default=defaults.REFINE,
+        help="least-squares refinement: 'joint' smooths each local map over its log and then "
+        "the merged map over every log; 'local' only the first; 'none' the paper's pipeline "
+        f"as printed (default: {defaults.REFINE})",
+    )
+    p.add_argument(
+        "--no-refine",
+        dest="refine",
+        action="store_const",
+        const="none",
+        help="the same as --refine none",
+    )
+
+
 def _add_run(sub: Any) -> None:
     p = sub.add_parser(
         "run",
@@ -466,21 +486,7 @@ def _add_run(sub: Any) -> None:
         metavar="N",
         help=f"shared landmarks above which RANSAC aligns (default: {defaults.OVERLAP_THRESHOLD})",
     )
-    p.add_argument(
-        "--refine",
-        choices=defaults.REFINE_MODES,
-        default=defaults.REFINE,
-        help="least-squares refinement: 'joint' smooths each local map over its log and then "
-        "the merged map over every log; 'local' only the first; 'none' the paper's pipeline "
-        f"as printed (default: {defaults.REFINE})",
-    )
-    p.add_argument(
-        "--no-refine",
-        dest="refine",
-        action="store_const",
-        const="none",
-        help="the same as --refine none",
-    )
+    _add_refine_args(p)
     p.add_argument(
         "--scenario",
         default=defaults.SCENARIO,

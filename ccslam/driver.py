@@ -17,36 +17,30 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import logging
 import os
-import platform
 import re
 import subprocess
 import sys
 import tempfile
 import time
 import zipfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ccslam import __version__, defaults
+from ccslam import defaults
 from ccslam.errors import PipelineError, UsageError
-from ccslam.logio import read_log, read_log_stream
+from ccslam.inputs import LogInput, find_logs, is_uri
 from ccslam.mapio import (
     candidate_from_dict,
     global_map_from_dict,
-    refine_summary_to_dict,
-    write_global_map,
-    write_local_map,
 )
-from ccslam.options import LogSize, check_memory, check_mrjob_confs, machine_memory_bytes
+from ccslam.options import check_memory, check_mrjob_confs, machine_memory_bytes
 from ccslam.outputs import write_bytes
 from ccslam.pipeline import (
     FAIL_FIRST_ATTEMPT,
-    PAIRS_SKIPPED,
     STATUS_DONE,
     job2_lines,
     manifest_lines,
@@ -107,7 +101,7 @@ class JobReport:
 
     def counter(self, group: str, name: str) -> int:
         """Counter ``group: name`` summed over the job's steps (0 when never incremented)."""
-        return _counter(self.counters, group, name)
+        return counter_total(self.counters, group, name)
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,114 +112,6 @@ class RunResult:
     local_maps: Mapping[int, LocalMap]
     jobs: tuple[JobReport, ...]
     run_info: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, slots=True)
-class _Log:
-    robot: int
-    uri: str
-    task_name: str  # its name in a task's working folder
-    size: LogSize
-
-
-def _is_uri(path: str) -> bool:
-    return "://" in path
-
-
-def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
-    """Split a stream of byte chunks into lines."""
-    rest = b""
-    for chunk in chunks:
-        rest += chunk
-        *whole, rest = rest.split(b"\n")
-        yield from whole
-    if rest:
-        yield rest
-
-
-def _is_log_name(name: str) -> bool:
-    return name.endswith((".jsonl", ".jsonl.gz"))
-
-
-def _read_uri_logs(uri: str, hadoop_bin: str | None) -> list[tuple[str, Any]]:
-    """Read and check the log at ``uri``, or every log in the folder it names."""
-    from mrjob.fs.hadoop import HadoopFilesystem
-
-    fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
-    try:
-        listed = sorted(fs.ls(uri))
-    except (OSError, ValueError) as exc:  # mrjob raises IOError for a failed hadoop call
-        raise PipelineError(f"{uri}: cannot list ({exc})") from exc
-    if not listed:
-        raise PipelineError(f"{uri}: no such log file or folder")
-    files = listed if len(listed) == 1 else [u for u in listed if _is_log_name(u)]
-    if not files:
-        raise PipelineError(f"{uri}: folder holds no *.jsonl or *.jsonl.gz log")
-    out = []
-    for f in files:
-        try:
-            out.append((f, read_log_stream(_lines(fs.cat(f)), source=f)))
-        except OSError as exc:
-            raise PipelineError(f"{f}: cannot read ({exc})") from exc
-    return out
-
-
-def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[_Log]:
-    """Resolve LOGS (files, folders of ``*.jsonl``/``*.jsonl.gz``, ``hdfs://`` URIs) and
-    check each against the format before any job starts.
-
-    Robot ids must be unique among the logs; a folder with no log is an error.
-    """
-    found: list[tuple[str, Any]] = []
-    for p in paths:
-        if _is_uri(p):
-            found.extend(_read_uri_logs(p, hadoop_bin))
-        else:
-            found.extend((str(f), read_log(f)) for f in log_files(p))
-    owners: dict[int, str] = {}
-    sizes: dict[int, LogSize] = {}
-    for uri, robot_log in found:
-        claim_robot(owners, robot_log.robot, uri)
-        sizes[robot_log.robot] = LogSize.of(uri, robot_log)
-    return [
-        _Log(rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}", sizes[rid])
-        for rid, uri in sorted(owners.items())
-    ]
-
-
-def log_files(given: str) -> list[Path]:
-    """The log file ``given`` names, or the ``*.jsonl`` / ``*.jsonl.gz`` logs of the folder.
-
-    Raises
-    ------
-    PipelineError
-        When ``given`` does not exist or is a folder with no log.
-    """
-    path = Path(given)
-    if path.is_dir():
-        files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
-        if not files:
-            raise PipelineError(f"{given}: folder holds no *.jsonl or *.jsonl.gz log")
-        return files
-    if not path.exists():
-        raise PipelineError(f"{given}: no such log file or folder")
-    return [path]
-
-
-def claim_robot(owners: dict[int, str], robot: int, uri: str) -> None:
-    """Record in ``owners`` that ``uri`` is robot ``robot``'s log.
-
-    Raises
-    ------
-    PipelineError
-        When another log of the run already is that robot's: ids are unique in one run.
-    """
-    if robot in owners:
-        raise PipelineError(
-            f"{uri}:1: robot ids must be unique among the logs of one run, "
-            f"robot {robot} is also {owners[robot]}"
-        )
-    owners[robot] = uri
 
 
 def build_library_zip(dest: Path) -> Path:
@@ -298,7 +184,8 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     return args + list(cfg.extra_args)
 
 
-def _counter(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
+def counter_total(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
+    """A counter summed over the counter dicts of a job's steps (0 when absent)."""
     """A counter summed over the steps; Hadoop names some groups with a trailing blank
     (``"Job Counters "``)."""
     return sum(v.get(name, 0) for c in counters for g, v in c.items() if g.strip() == group)
@@ -353,7 +240,7 @@ def _launched(runner: Any, runner_name: str, counters: list[dict[str, dict[str, 
     if runner_name != "hadoop":
         return launched_tasks(runner, "mapper"), launched_tasks(runner, "reducer")
     return tuple(
-        _counter(counters, "Job Counters", f"Launched {kind} tasks") if counters else None
+        counter_total(counters, "Job Counters", f"Launched {kind} tasks") if counters else None
         for kind in ("map", "reduce")
     )
 
@@ -386,7 +273,7 @@ class _Plan:
     """What both jobs are given: the checked logs, the master, the inputs (local paths, or
     ``hdfs://`` URIs once staged) and the planned map tasks of job 1."""
 
-    logs: tuple[_Log, ...]
+    logs: tuple[LogInput, ...]
     master: int
     manifest: str
     job2_input: str
@@ -418,7 +305,7 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     master = robots[0] if cfg.master is None else cfg.master
     if master not in robots:
         raise UsageError(f"--master {master} is not among the logs' robots {robots}")
-    _check_shippable([lg.uri for lg in logs if _is_uri(lg.uri)] + [str(workdir)])
+    _check_shippable([lg.uri for lg in logs if is_uri(lg.uri)] + [str(workdir)])
     if cfg.runner != "hadoop":  # on Hadoop a map task's memory is the cluster's to give
         check_memory(
             [lg.size for lg in logs],
@@ -437,7 +324,7 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
     if cfg.refine not in defaults.REFINE_MODES:
         raise UsageError(f"--refine must be one of {defaults.REFINE_MODES}, got {cfg.refine!r}")
     local = tuple(
-        lg if _is_uri(lg.uri) else dataclasses.replace(lg, uri=os.path.abspath(lg.uri))
+        lg if is_uri(lg.uri) else dataclasses.replace(lg, uri=os.path.abspath(lg.uri))
         for lg in logs
     )
     lib_zip = str(build_library_zip(workdir))
@@ -455,7 +342,7 @@ def _staged_on_hdfs(cfg: RunConfig, plan: _Plan, workdir: Path) -> Iterator[_Pla
     fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
     stage = workdir / "hdfs"
     stage.mkdir()
-    links = {lg.task_name: lg.uri for lg in plan.logs if not _is_uri(lg.uri)}
+    links = {lg.task_name: lg.uri for lg in plan.logs if not is_uri(lg.uri)}
     links |= {"manifest.txt": plan.manifest, "job2-input.txt": plan.job2_input}
     links["ccslam.zip"] = plan.lib_zip
     for name, path in links.items():
@@ -514,7 +401,7 @@ def _check_shippable(paths: Sequence[str]) -> None:
     for path in paths:
         bad = sorted({c for c in path if c in _UNSHIPPABLE})
         if bad:
-            what = "the scratch folder (from TMPDIR)" if not _is_uri(path) else "the log"
+            what = "the scratch folder (from TMPDIR)" if not is_uri(path) else "the log"
             raise PipelineError(
                 f"{path}: {what} holds {' and '.join(repr(c) for c in bad)}, which mrjob "
                 "cannot carry in a path it ships to the tasks; rename or move it"
@@ -525,7 +412,7 @@ def _check_shippable(paths: Sequence[str]) -> None:
 _PLAIN_PATH = re.compile(r"[A-Za-z0-9._/+-]+")
 
 
-def _ship_names(logs: Sequence[_Log], workdir: Path) -> list[str]:
+def _ship_names(logs: Sequence[LogInput], workdir: Path) -> list[str]:
     """mrjob ``--files`` switches for the logs: a URI or a plain path as it is, any other
     local path through a link of a plain name in ``workdir`` (so that any character of
     the path is carried, ``#`` and ``,`` included)."""
@@ -533,8 +420,8 @@ def _ship_names(logs: Sequence[_Log], workdir: Path) -> list[str]:
     links.mkdir(exist_ok=True)
     files: list[str] = []
     for lg in logs:
-        uri = lg.uri if _is_uri(lg.uri) else os.path.abspath(lg.uri)
-        if not _is_uri(uri) and not _PLAIN_PATH.fullmatch(uri):
+        uri = lg.uri if is_uri(lg.uri) else os.path.abspath(lg.uri)
+        if not is_uri(uri) and not _PLAIN_PATH.fullmatch(uri):
             link = links / lg.task_name
             link.symlink_to(uri)
             uri = str(link)
@@ -619,91 +506,6 @@ def _run_jobs(cfg: RunConfig, plan: _Plan, workdir: Path) -> RunResult:
             report2 = _report("global_map", seconds, runner2, cfg.runner, (max(n - 1, 1), 1))
     log.info("job 2/2 done in %.1f s: %d landmarks merged", report2.seconds, len(global_map.sig))
     return RunResult(global_map=global_map, local_maps=local_maps, jobs=(report1, report2))
-
-
-def versions() -> dict[str, str]:
-    """Versions of what the run used."""
-    import mrjob
-    import numpy
-    import scipy
-
-    return {
-        "ccslam": __version__,
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-        "scipy": scipy.__version__,
-        "mrjob": mrjob.__version__,
-    }
-
-
-def refinement_info(result: RunResult) -> dict[str, Any]:
-    """``run.json``'s ``refinement``: what each least-squares refinement did, and its time.
-
-    ``local``: robot id to its local map's smoothing (``null`` when not run); ``joint``:
-    the merged map's refinement; ``*_seconds``: the solvers' time summed over reducers.
-    """
-    counters = [c for job in result.jobs for c in job.counters]
-    return {
-        "local": {
-            str(r): None if m.refine is None else refine_summary_to_dict(m.refine)
-            for r, m in sorted(result.local_maps.items())
-        },
-        "local_seconds": _counter(counters, "ccslam", "smoothing ms") / 1000.0,
-        "joint": (
-            None
-            if result.global_map.refine is None
-            else refine_summary_to_dict(result.global_map.refine)
-        ),
-        "joint_seconds": _counter(counters, "ccslam", "joint refinement ms") / 1000.0,
-    }
-
-
-def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict[str, Any]:
-    """``run.json``: parameters, runner, per-job figures, versions."""
-    return {
-        "format": "ccslam-run",
-        "version": 1,
-        "parameters": {
-            "logs": list(cfg.logs),
-            "scenario": scenario,
-            "master": result.global_map.master,
-            "particles": cfg.particles,
-            "tasks_per_robot": cfg.tasks_per_robot,
-            "seed": cfg.seed,
-            "overlap_threshold": cfg.overlap_threshold,
-            "refine": cfg.refine,
-            "lines_per_map": cfg.lines_per_map,
-        },
-        "runner": cfg.runner,
-        "refinement": refinement_info(result),
-        "jobs": [
-            {
-                "name": j.name,
-                "seconds": round(j.seconds, 3),
-                "map_tasks": {"planned": j.map_tasks.planned, "launched": j.map_tasks.launched},
-                "reduce_tasks": {
-                    "planned": j.reduce_tasks.planned,
-                    "launched": j.reduce_tasks.launched,
-                },
-                "counters": j.counters,
-                "application_ids": list(j.application_ids),
-                **({"pairs_skipped": j.counter(*PAIRS_SKIPPED)} if j.name == "global_map" else {}),
-            }
-            for j in result.jobs
-        ],
-        "versions": versions(),
-        "argv": sys.argv,
-    }
-
-
-def write_outputs(out: Path, cfg: RunConfig, result: RunResult, *, scenario: str | None) -> None:
-    """Write ``global_map.json``, ``local_maps/`` and ``run.json`` into ``out``."""
-    (out / "local_maps").mkdir(parents=True, exist_ok=True)
-    for robot, local_map in sorted(result.local_maps.items()):
-        write_local_map(out / "local_maps" / f"robot-{robot}.json", local_map)
-    write_global_map(out / "global_map.json", result.global_map)
-    info = run_info(cfg, result, scenario=scenario)
-    write_bytes(out / "run.json", (json.dumps(info, indent=1) + "\n").encode())
 
 
 def default_workdir() -> tempfile.TemporaryDirectory[str]:

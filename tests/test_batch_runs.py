@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 
 from ccslam import defaults
-from ccslam.driver import RunConfig, run_pipeline, write_outputs
+from ccslam.driver import RunConfig, run_pipeline
 from ccslam.logio import read_log
 from ccslam.mapio import local_map_to_dict, write_local_map
 from ccslam.pipeline import best_candidate, manifest_lines, parse_manifest_line, run_task
+from ccslam.runrecord import write_outputs
 from ccslam.smoothing import smooth_local_map
 
 ROBOTS = (1, 2, 3, 4)

@@ -1,0 +1,128 @@
+"""The logs a run is given: files, folders of them, ``hdfs://`` URIs, each read and checked
+against the format before any job starts, robot ids unique among them.
+
+The modules whose job is I/O read here; the driver plans the jobs from what this finds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ccslam.errors import PipelineError
+from ccslam.logio import read_log, read_log_stream
+from ccslam.options import LogSize
+
+
+@dataclass(frozen=True, slots=True)
+class LogInput:
+    """A run's log: its robot, where it is, its name in a task's folder, its size."""
+
+    robot: int
+    uri: str
+    task_name: str  # its name in a task's working folder
+    size: LogSize
+
+
+def is_uri(path: str) -> bool:
+    return "://" in path
+
+
+def _lines(chunks: Iterable[bytes]) -> Iterator[bytes]:
+    """Split a stream of byte chunks into lines."""
+    rest = b""
+    for chunk in chunks:
+        rest += chunk
+        *whole, rest = rest.split(b"\n")
+        yield from whole
+    if rest:
+        yield rest
+
+
+def _is_log_name(name: str) -> bool:
+    return name.endswith((".jsonl", ".jsonl.gz"))
+
+
+def _read_uri_logs(uri: str, hadoop_bin: str | None) -> list[tuple[str, Any]]:
+    """Read and check the log at ``uri``, or every log in the folder it names."""
+    from mrjob.fs.hadoop import HadoopFilesystem
+
+    fs = HadoopFilesystem(hadoop_bin=[hadoop_bin] if hadoop_bin else None)
+    try:
+        listed = sorted(fs.ls(uri))
+    except (OSError, ValueError) as exc:  # mrjob raises IOError for a failed hadoop call
+        raise PipelineError(f"{uri}: cannot list ({exc})") from exc
+    if not listed:
+        raise PipelineError(f"{uri}: no such log file or folder")
+    files = listed if len(listed) == 1 else [u for u in listed if _is_log_name(u)]
+    if not files:
+        raise PipelineError(f"{uri}: folder holds no *.jsonl or *.jsonl.gz log")
+    out = []
+    for f in files:
+        try:
+            out.append((f, read_log_stream(_lines(fs.cat(f)), source=f)))
+        except OSError as exc:
+            raise PipelineError(f"{f}: cannot read ({exc})") from exc
+    return out
+
+
+def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[LogInput]:
+    """Resolve LOGS (files, folders of ``*.jsonl``/``*.jsonl.gz``, ``hdfs://`` URIs) and
+    check each against the format before any job starts.
+
+    Robot ids must be unique among the logs; a folder with no log is an error.
+    """
+    found: list[tuple[str, Any]] = []
+    for p in paths:
+        if is_uri(p):
+            found.extend(_read_uri_logs(p, hadoop_bin))
+        else:
+            found.extend((str(f), read_log(f)) for f in log_files(p))
+    owners: dict[int, str] = {}
+    sizes: dict[int, LogSize] = {}
+    for uri, robot_log in found:
+        claim_robot(owners, robot_log.robot, uri)
+        sizes[robot_log.robot] = LogSize.of(uri, robot_log)
+    return [
+        LogInput(
+            rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}", sizes[rid]
+        )
+        for rid, uri in sorted(owners.items())
+    ]
+
+
+def log_files(given: str) -> list[Path]:
+    """The log file ``given`` names, or the ``*.jsonl`` / ``*.jsonl.gz`` logs of the folder.
+
+    Raises
+    ------
+    PipelineError
+        When ``given`` does not exist or is a folder with no log.
+    """
+    path = Path(given)
+    if path.is_dir():
+        files = sorted(f for f in path.iterdir() if _is_log_name(f.name))
+        if not files:
+            raise PipelineError(f"{given}: folder holds no *.jsonl or *.jsonl.gz log")
+        return files
+    if not path.exists():
+        raise PipelineError(f"{given}: no such log file or folder")
+    return [path]
+
+
+def claim_robot(owners: dict[int, str], robot: int, uri: str) -> None:
+    """Record in ``owners`` that ``uri`` is robot ``robot``'s log.
+
+    Raises
+    ------
+    PipelineError
+        When another log of the run already is that robot's: ids are unique in one run.
+    """
+    if robot in owners:
+        raise PipelineError(
+            f"{uri}:1: robot ids must be unique among the logs of one run, "
+            f"robot {robot} is also {owners[robot]}"
+        )
+    owners[robot] = uri
