@@ -19,7 +19,10 @@ OVERLAP_THRESHOLD = 10
 #: the least-squares refinements a run applies (:data:`REFINE_MODES`): ``"joint"`` smooths
 #: each local map over its robot's log (job 1) and refines the merged map over every log
 #: (job 2); ``"local"`` only the first; ``"none"`` neither (the paper's pipeline as printed).
-REFINE = "joint"
+#: ``"local"``: the joint map reaches the batch optimum on every simulated world but was
+#: worse than the paper's pipeline on MRCLAM Dataset1 (docs/results.md, "Least-squares
+#: refinement beside the batch optimum").
+REFINE = "local"
 REFINE_MODES = ("joint", "local", "none")
 #: the built-in scenario ``ccslam run`` simulates when it is given no logs.
 SCENARIO = "small-4robots"

@@ -3,7 +3,7 @@ local map reaches every task once, as side files (``--local-maps``: job 1's outp
 Each map task aligns its follower against the master's map and the other robots' maps it
 can align with (the others are skipped: counter ``pairs skipped``) and emits only those
 alignments, with a record of each skipped pair; one reducer places every robot, merges the
-maps and (``--refine joint``, the default) refines the merged map over every robot's log
+maps and (with ``--refine joint``) refines the merged map over every robot's log
 (:mod:`ccslam.joint`), the logs reaching it as files shipped beside the task (``--log
 NAME``, their names there).
 """

@@ -230,7 +230,8 @@ def test_run_rejects_lines_per_map_below_one(
 ) -> None:
     out = tmp_path / "out"
     args = ["run", str(small_logs), "--out", str(out), "--runner", "hadoop"]
-    assert main([*args, "--lines-per-map", "0"]) == 1
+    # a usage error (exit 2), like every other option out of range
+    assert main([*args, "--lines-per-map", "0"]) == 2
     assert "--lines-per-map must be at least 1, got 0" in capsys.readouterr().err
     assert not out.exists()
 
