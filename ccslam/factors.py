@@ -64,8 +64,9 @@ from numpy.typing import ArrayLike
 
 from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import FactorError
-from ccslam.geometry import motion_step, rotation, wrap_angle
+from ccslam.geometry import rotation, wrap_angle
 from ccslam.records import RobotLog
+from ccslam.schedule import integrate_odometry
 
 #: the longest gap between two keyframes of a robot, seconds.
 KEYFRAME_GAP = 1.0
@@ -282,25 +283,10 @@ def preintegrate(log: RobotLog, times: ArrayLike) -> tuple[FloatArray, FloatArra
     t, t_end = _check_times(log, times)
     odom_t = np.asarray(log.odom_t, dtype=np.float64)
     inner = odom_t[(odom_t > t[0]) & (odom_t < t[-1])]
-    bounds = np.unique(np.concatenate([t, inner]))
-    tau = np.diff(bounds)
-    rec = np.searchsorted(odom_t, bounds[:-1], side="right") - 1
-    driving = rec >= 0
-    rec_c = np.maximum(rec, 0)
-    if odom_t.size:
-        v = np.where(driving, log.odom_v[rec_c], 0.0)
-        w = np.where(driving, log.odom_w[rec_c], 0.0)
-        rec_end = np.append(odom_t[1:], t_end)
-        rec_len = np.where(driving, rec_end[rec_c] - odom_t[rec_c], 0.0)
-    else:
-        v = w = rec_len = np.zeros(tau.size)
-
-    th_b = np.concatenate([[0.0], np.cumsum(w * tau)])
-    arcs = motion_step(np.column_stack([np.zeros((tau.size, 2)), th_b[:-1]]), v, w, tau)
-    x_b = np.concatenate([[0.0], np.cumsum(arcs[:, 0])])
-    y_b = np.concatenate([[0.0], np.cumsum(arcs[:, 1])])
-    at = np.searchsorted(bounds, t)
-    dr = np.column_stack([x_b[at], y_b[at], th_b[at]])  # dead reckoning, headings unwrapped
+    parts = integrate_odometry(log, np.unique(np.concatenate([t, inner])), t_end)
+    bounds, tau, w, rec_len = parts.bounds, parts.tau, parts.w, parts.rec_len
+    x_b, y_b, th_b = parts.x, parts.y, parts.theta
+    dr = parts.poses_at(t)  # dead reckoning, headings unwrapped
     rot_back = rotation(-dr[:-1, 2])  # (K-1, 2, 2) world to keyframe k's frame
     delta_xy = np.einsum("kij,kj->ki", rot_back, dr[1:, :2] - dr[:-1, :2])
     delta = np.column_stack([delta_xy, wrap_angle(np.diff(dr[:, 2]))])

@@ -214,18 +214,38 @@ def _group_observations(log: RobotLog, step_t: FloatArray) -> tuple[list[Group |
     return groups, np.asarray(uniq[order], dtype=np.int64)
 
 
-def build_schedule(log: RobotLog, trajectory_dt: float) -> Schedule | None:
-    """Integrate the noise-free odometry once and group the observations by step.
+@dataclass(frozen=True, slots=True)
+class OdometryParts:
+    """A log's noise-free odometry integrated over the parts between ``bounds``.
 
-    Returns ``None`` for a log with only a header.
+    Attributes
+    ----------
+    bounds : (J+1,) ascending times: every part drives one odometry record's ``v``, ``w``.
+    tau : (J,) each part's length; v, w : (J,) its record's command (0 before the first
+        record: the robot stands still); rec_len : (J,) its record's whole duration.
+    x, y, theta : (J+1,) the pose at each bound from the first, headings unwrapped.
     """
-    span = log.time_span()
-    if span is None:
-        return None
-    t0, t_end = span
-    step_t = _step_times(log, t0, t_end, trajectory_dt)
+
+    bounds: FloatArray
+    tau: FloatArray
+    v: FloatArray
+    w: FloatArray
+    rec_len: FloatArray
+    x: FloatArray
+    y: FloatArray
+    theta: FloatArray
+
+    def poses_at(self, t: FloatArray) -> FloatArray:
+        """``(N, 3)`` poses at times ``t``, each one of the bounds (headings unwrapped)."""
+        at = np.searchsorted(self.bounds, t)
+        return np.column_stack([self.x[at], self.y[at], self.theta[at]])
+
+
+def integrate_odometry(log: RobotLog, bounds: FloatArray, t_end: float) -> OdometryParts:
+    """The noise-free odometry over the parts between ``bounds`` (which must hold every
+    odometry record's time inside them); the last record holds until ``t_end``. The one
+    integration that the filter's schedule and the factor problem's keyframes share."""
     odom_t = np.asarray(log.odom_t, dtype=np.float64)
-    bounds = np.unique(np.concatenate([step_t, odom_t]))
     tau = np.diff(bounds)
     rec = np.searchsorted(odom_t, bounds[:-1], side="right") - 1
     driving = rec >= 0  # before the first odometry record the robot stands still, exactly
@@ -237,13 +257,28 @@ def build_schedule(log: RobotLog, trajectory_dt: float) -> Schedule | None:
         rec_len = np.where(driving, rec_end[rec_c] - odom_t[rec_c], 0.0)
     else:
         v = w = rec_len = np.zeros(tau.size)
+    theta = np.concatenate([[0.0], np.cumsum(w * tau)])
+    arcs = motion_step(np.column_stack([np.zeros((tau.size, 2)), theta[:-1]]), v, w, tau)
+    x = np.concatenate([[0.0], np.cumsum(arcs[:, 0])])
+    y = np.concatenate([[0.0], np.cumsum(arcs[:, 1])])
+    return OdometryParts(bounds, tau, v, w, rec_len, x, y, theta)
 
-    th_b = np.concatenate([[0.0], np.cumsum(w * tau)])
-    arcs = motion_step(np.column_stack([np.zeros((tau.size, 2)), th_b[:-1]]), v, w, tau)
-    x_b = np.concatenate([[0.0], np.cumsum(arcs[:, 0])])
-    y_b = np.concatenate([[0.0], np.cumsum(arcs[:, 1])])
-    at = np.searchsorted(bounds, step_t)
-    dr = np.column_stack([x_b[at], y_b[at], th_b[at]])
+
+def build_schedule(log: RobotLog, trajectory_dt: float) -> Schedule | None:
+    """Integrate the noise-free odometry once and group the observations by step.
+
+    Returns ``None`` for a log with only a header.
+    """
+    span = log.time_span()
+    if span is None:
+        return None
+    t0, t_end = span
+    step_t = _step_times(log, t0, t_end, trajectory_dt)
+    odom_t = np.asarray(log.odom_t, dtype=np.float64)
+    parts = integrate_odometry(log, np.unique(np.concatenate([step_t, odom_t])), t_end)
+    bounds, tau, w, rec_len = parts.bounds, parts.tau, parts.w, parts.rec_len
+    x_b, y_b, th_b = parts.x, parts.y, parts.theta
+    dr = parts.poses_at(step_t)
 
     prev = np.concatenate([dr[:1], dr[:-1]])
     cp, sp = np.cos(prev[:, 2]), np.sin(prev[:, 2])
