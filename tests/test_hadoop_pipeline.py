@@ -54,7 +54,9 @@ def test_pipeline_over_hdfs_equals_inline_byte_for_byte(
         _hadoop(
             cluster_env, "fs", "-put", *sorted(str(p) for p in small_logs.glob("*.jsonl")), hdfs
         )
-        common = ["--particles", "4", "--tasks-per-robot", "2", "--seed", "5"]
+        # --refine joint: job 2's reducer reads the logs from HDFS too (the other Hadoop
+        # test runs the default, --refine local)
+        common = ["--particles", "4", "--tasks-per-robot", "2", "--seed", "5", "--refine", "joint"]
         caplog.set_level(logging.INFO)
         assert (
             main(
