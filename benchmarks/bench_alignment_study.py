@@ -6,12 +6,14 @@ Synthetic pairs of local maps with a known ``target_from_source`` (the cases of
 ``tests/_aligncases.py``): two robots circling near each other for 20 s in a 40 x 40 m
 field; each map holds 20 landmarks of its own and ``N`` shared with the other
 (``N = 0, 2, ..., 40``), every estimate drawn from the covariance the map reports (axis
-sigmas in ``[0.7, 1.4] sigma_lm``); the robots sight each other ``SIGHTINGS`` times each,
+sigmas in ``[0.7, 1.4] sigma_lm``; at the over-confident level from three times it); the
+robots sight each other ``SIGHTINGS`` times each,
 at the same instants (mutual pairs), with the sensor's range and bearing noise. For each
 noise level, ``N`` and seed the project's own :func:`ccslam.ransac.ransac_align` and
 :func:`ccslam.rendezvous.rendezvous_align` are called on the same pair. Rendezvous reads
-no landmark, so its errors do not depend on ``N``; the seed's truth and sightings are the
-same for every ``N`` (a paired comparison).
+no landmark, so its rotation and translation errors do not depend on ``N`` (its
+placement error only through the follower's landmarks it is measured on); the seed's
+truth and sightings are the same for every ``N`` (a paired comparison).
 
 Prints, per noise level and ``N``: median and 90th percentile of the rotation (deg),
 translation (m) and placement error of each method over the seeds where it gave a
@@ -28,7 +30,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,17 +61,24 @@ ERRORS = ("rot_deg", "trans_m", "place_m")
 
 @dataclass(frozen=True, slots=True)
 class Level:
-    """One noise level: the sensor's range/bearing sigmas and the landmarks' sigma."""
+    """One noise level: the sensor's range/bearing sigmas and the landmarks' sigma.
+
+    ``excess`` scales the landmark errors drawn beyond the covariance the maps report (1:
+    honest covariances; 3: the errors three times what the map claims, as a local map whose
+    drift is in no landmark's covariance).
+    """
 
     name: str
     sensor: SensorNoise
     sigma_lm: float
+    excess: float = 1.0
 
 
 LEVELS = (
     Level("low", SensorNoise(0.05, 0.005), 0.05),
     Level("spec", SensorNoise(0.10, 0.02), 0.10),
     Level("high", SensorNoise(0.30, 0.05), 0.30),
+    Level("spec-overconfident", SensorNoise(0.10, 0.02), 0.10, excess=3.0),
 )
 
 
@@ -101,8 +110,12 @@ def run_seed(li: int, level: Level, seed: int) -> dict[str, FloatArray]:
         sig_b = np.r_[sig[OWN : 2 * OWN], sig[2 * OWN : 2 * OWN + n]]
         kw_a: MapExtras = {"trajectory": a0.trajectory, "sightings": sa, "sensor": level.sensor}
         kw_b: MapExtras = {"trajectory": b0.trajectory, "sightings": sb, "sensor": level.sensor}
-        a = observed_map(mrng, 1, np.zeros(3), sig_a, world[sig_a], sigma=level.sigma_lm, **kw_a)
-        b = observed_map(mrng, 2, truth, sig_b, world[sig_b], sigma=level.sigma_lm, **kw_b)
+        sigma = level.sigma_lm * level.excess
+        a = observed_map(mrng, 1, np.zeros(3), sig_a, world[sig_a], sigma=sigma, **kw_a)
+        b = observed_map(mrng, 2, truth, sig_b, world[sig_b], sigma=sigma, **kw_b)
+        if level.excess != 1.0:
+            a = replace(a, cov=a.cov / level.excess**2)
+            b = replace(b, cov=b.cov / level.excess**2)
         rr = ransac_align(a, b, np.random.default_rng([2026, li, seed, n, 1]))
         if rr.transform is not None:
             out["ransac"][k] = _errors(rr.transform, truth, b)
@@ -143,7 +156,8 @@ def print_table(level: Level, res: dict[str, tuple[FloatArray, FloatArray, Float
     s = level.sensor
     print(
         f"\n### noise {level.name}: sigma_range {s.sigma_range} m, sigma_bearing "
-        f"{s.sigma_bearing} rad, landmark sigma {level.sigma_lm} m\n"
+        f"{s.sigma_bearing} rad, landmark sigma {level.sigma_lm} m reported, "
+        f"errors drawn {level.excess:g}x that\n"
     )
     head = ["N"]
     for m in METHODS:
