@@ -5,7 +5,13 @@ Only :mod:`ccslam.cli` turns these into messages and exit codes.
 
 
 class CcslamError(Exception):
-    """Root of every error ccslam raises on purpose."""
+    """Root of every error ccslam raises on purpose.
+
+    ``rule``: the rule broken, without its place or value (``"t" went backwards``), when
+    the error was worded by :class:`ccslam.fields.Reader`; else ``None``.
+    """
+
+    rule: str | None = None
 
 
 class LogFormatError(CcslamError):

@@ -109,7 +109,9 @@ class Reader(Generic[E]):
         """The error for ``rule`` broken at ``name``; ``detail`` goes in parentheses."""
         subject = "" if not name else (f"{name}: " if self.paths else f"{name} ")
         tail = "" if detail is None else f" ({detail})"
-        return self.error(f"{self.place}: {subject}{rule}{tail}")
+        error = self.error(f"{self.place}: {subject}{rule}{tail}")
+        error.rule = f"{subject}{rule}"
+        return error
 
     def breach(self, name: str, rule: str, value: Any) -> E:
         """The error for ``rule`` broken at ``name``, showing ``value``."""

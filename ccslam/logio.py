@@ -1,6 +1,7 @@
 """Read and write sensor logs: the ``ccslam-log`` format, version 1.
 
-The only module that parses or writes log text (format: ``docs/formats.md``, "Sensor log").
+The only module that parses or writes log text (format: ``docs/formats.md``, "Sensor log"),
+with its rules worded in :mod:`ccslam.logrules`.
 A log is read line by line into growable numeric buffers and handed out as the columns
 of a :class:`~ccslam.records.RobotLog`; no Python object per record outlives its line.
 
@@ -41,39 +42,36 @@ import os
 import sys
 import zlib
 from array import array
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from typing import IO, Any, TypeAlias
 
 import numpy as np
 
 from ccslam.arrays import FloatArray, IntArray
-from ccslam.errors import LogFormatError
-from ccslam.fields import I64_MAX, I64_MIN, Reader, show
+from ccslam.fields import I64_MAX, I64_MIN
 from ccslam.geometry import wrap_angle
-from ccslam.loglimits import (
-    MAGNITUDE_MAX,
-    Own,
-    header_noise,
-    log_breach,
-    magnitude_rule,
-    range_rule,
+from ccslam.loglimits import MAGNITUDE_MAX, Own, log_breach
+from ccslam.logrules import (
+    FORMAT,
+    HEADER_KEYS,
+    VERSION,
+    checked_record,
+    line_error,
+    read_header,
 )
 from ccslam.outputs import atomic_write
-from ccslam.records import LogHeader, MotionNoise, RobotLog, SensorNoise
+from ccslam.records import LogHeader, RobotLog
 
 __all__ = ["FORMAT", "VERSION", "log_to_lines", "read_log", "read_log_stream", "write_log"]
 
-FORMAT = "ccslam-log"
-VERSION = 1
 GZIP_MAGIC = b"\x1f\x8b"
-HEADER_KEYS = frozenset({"type", "format", "version", "robot", "motion", "sensor"})
-RECORD_TYPES = ("odom", "landmark", "robot")
 
 
 _FMAX = sys.float_info.max
 _COLUMNS = {"odom": "ddd", "landmark": "dqdd", "robot": "dqdd"}  # array codes: t first
 _Columns: TypeAlias = "dict[str, tuple[array[Any], ...]]"  # kind to its columns, t first
-_JSON_SPACE = " \t\r\n"
+_Numbered: TypeAlias = "Iterator[tuple[int, bytes | str]]"  # lines with their numbers
+_Counts: TypeAlias = "dict[str, int]"  # skipped records by rule
 _CHUNK = 1 << 16  # records formatted per write
 
 _ODOM = '{"type": "odom", "t": %r, "v": %r, "w": %r}\n'
@@ -81,146 +79,12 @@ _LANDMARK = '{"type": "landmark", "t": %r, "sig": %d, "range": %r, "bearing": %r
 _ROBOT = '{"type": "robot", "t": %r, "other": %d, "range": %r, "bearing": %r}\n'
 
 
-# --- checks (the slow path, which words every message) -------------------------------
-
-
-def _reader(where: str) -> Reader[LogFormatError]:
-    """The field checks of one line: messages ``FILE:LINE: "key" rule (value)``."""
-    return Reader(LogFormatError, where, paths=False)
-
-
-def _error(where: str, rule: str, detail: str | None = None) -> LogFormatError:
-    return _reader(where).fail("", rule, detail)
-
-
-def _decode(raw: bytes | str, where: str) -> str:
-    if isinstance(raw, str):
-        return raw
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        detail = f"byte 0x{raw[e.start]:02x} at column {e.start + 1}"
-        raise _error(where, "not UTF-8", detail) from e
-
-
-def _parse_object(raw: bytes | str, where: str) -> dict[str, Any] | None:
-    """One line as a JSON object, or ``None`` for an empty line."""
-    text = _decode(raw, where)
-    if not text.strip(_JSON_SPACE):
-        return None
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise _error(where, "not JSON", f"{e.msg} at column {e.colno}") from e
-    except RecursionError as e:
-        raise _error(where, "not JSON", "nested too deeply") from e
-    if not isinstance(obj, dict):
-        raise _error(where, "not a JSON object", show(obj))
-    return obj
-
-
-def _record_type(obj: Mapping[str, Any], where: str) -> str:
-    if "type" not in obj:
-        raise _error(where, 'record has no "type"')
-    kind = obj["type"]
-    if kind not in RECORD_TYPES:
-        if kind == "header":
-            raise _error(where, "a second header", "the header must be the first non-empty line")
-        raise _error(where, 'unknown record "type"', show(kind))
-    return str(kind)
-
-
-def _field(r: Reader[LogFormatError], obj: Mapping[str, Any], key: str) -> Any:
-    return r.key(obj, key, f'"{key}"')
-
-
-def _bounded(r: Reader[LogFormatError], obj: Mapping[str, Any], key: str) -> float:
-    """A finite number within the arithmetic's limits (:mod:`ccslam.loglimits`)."""
-    value = r.number(_field(r, obj, key), f'"{key}"')
-    rule = magnitude_rule(value)
-    if rule is not None:
-        raise r.breach(f'"{key}"', rule, value)
-    return value
-
-
-def _time(r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float) -> float:
-    t = _bounded(r, obj, "t")
-    if t < last_t:
-        raise r.fail('"t"', "went backwards", f"{t!r} < {last_t!r}")
-    return t
-
-
-def _odom(r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float) -> tuple[Any, ...]:
-    t = _time(r, obj, last_t)
-    return t, _bounded(r, obj, "v"), _bounded(r, obj, "w")
-
-
-def _sighting(
-    r: Reader[LogFormatError], obj: Mapping[str, Any], last_t: float, key: str, own: Own
-) -> tuple[Any, ...]:
-    """A landmark (``key`` ``"sig"``) or robot (``"other"``) sighting's values."""
-    t = _time(r, obj, last_t)
-    if key == "sig":
-        ident = r.integer(_field(r, obj, key), '"sig"')
-    else:
-        ident = r.integer(_field(r, obj, key), '"other"', lo=1)
-        if ident == own.robot:
-            raise r.breach('"other"', "is the log's own robot", ident)
-    rng = r.non_negative(_field(r, obj, "range"), '"range"')
-    if rng > own.range_max:
-        raise r.breach('"range"', range_rule(own.range_max), rng)
-    return t, ident, rng, r.number(_field(r, obj, "bearing"), '"bearing"')
-
-
-def _checked_record(
-    raw: bytes | str, where: str, last_t: float, own: Own
-) -> tuple[str, tuple[Any, ...]] | None:
-    """A record that is not plainly valid: its kind and values, or the worded error.
-
-    ``None`` for an empty line.
-    """
-    obj = _parse_object(raw, where)
-    if obj is None:
-        return None
-    kind = _record_type(obj, where)
-    r = _reader(where)
-    if kind == "odom":
-        return kind, _odom(r, obj, last_t)
-    return kind, _sighting(r, obj, last_t, "sig" if kind == "landmark" else "other", own)
-
-
-def _header(obj: Mapping[str, Any], where: str) -> LogHeader:
-    r = _reader(where)
-    if "type" not in obj:
-        raise r.fail("", "header missing", 'the first line has no "type"')
-    if obj["type"] != "header":
-        raise r.fail("", "header missing", f"the first line is a {show(obj['type'])} record")
-    for key, expected in (("format", FORMAT), ("version", VERSION)):
-        r.equal(r.key(obj, key, f'header "{key}"'), f'header "{key}"', expected)
-    robot = r.integer(r.key(obj, "robot", 'header "robot"'), 'header "robot"', lo=1)
-    sigma_v, sigma_w = header_noise(r, obj, "motion")
-    sigma_range, sigma_bearing = header_noise(r, obj, "sensor")
-    return LogHeader(
-        robot=robot,
-        motion=MotionNoise(sigma_v=sigma_v, sigma_w=sigma_w),
-        sensor=SensorNoise(sigma_range=sigma_range, sigma_bearing=sigma_bearing),
-        extra={k: v for k, v in obj.items() if k not in HEADER_KEYS},
-    )
-
-
-def _read_header(numbered: Iterator[tuple[int, bytes | str]], source: str) -> LogHeader:
-    """The header, the first non-empty line; ``numbered`` is left after it."""
-    for lineno, raw in numbered:
-        obj = _parse_object(raw, f"{source}:{lineno}")
-        if obj is not None:
-            return _header(obj, f"{source}:{lineno}")
-    raise _error(f"{source}:1", "header missing", "the log is empty")
-
-
 # --- reading ----------------------------------------------------------------------
 
 
-def read_log_stream(lines: Iterable[bytes | str], source: str) -> RobotLog:
+def read_log_stream(
+    lines: Iterable[bytes | str], source: str, *, skipped: _Counts | None = None
+) -> RobotLog:
     """Parse a ``ccslam-log`` from any iterable of lines (a file, a Hadoop task's input).
 
     Parameters
@@ -228,6 +92,9 @@ def read_log_stream(lines: Iterable[bytes | str], source: str) -> RobotLog:
     lines : the log's lines, ``bytes`` (decoded as strict UTF-8) or ``str``, with or
         without their line ends.
     source : the file name used in messages and kept as ``RobotLog.source``.
+    skipped : when given, a record line that breaks a rule is left out and counted here,
+        by the rule's wording (``{'"t" went backwards': 2}``); the log read is the one
+        without those lines. The header's rules, and gzip corruption, still raise.
 
     Returns
     -------
@@ -239,19 +106,19 @@ def read_log_stream(lines: Iterable[bytes | str], source: str) -> RobotLog:
         At the first line that breaks a rule of the format (see the module docstring).
     """
     numbered = enumerate(lines, 1)
-    header = _read_header(numbered, source)
+    header = read_header(numbered, source)
     columns: _Columns = {kind: tuple(array(c) for c in codes) for kind, codes in _COLUMNS.items()}
-    _read_records(numbered, Own.of(header), columns, source)
+    _read_records(numbered, Own.of(header), columns, source, skipped)
     return _log_from(header, columns, source)
 
 
 def _read_records(
-    numbered: Iterator[tuple[int, bytes | str]], own: Own, columns: _Columns, source: str
+    numbered: _Numbered, own: Own, columns: _Columns, source: str, skipped: _Counts | None
 ) -> None:
     """Append the records to ``columns``. The fast path takes only records that are plainly
     valid (floats, in range, in order) and goes on to the next line; anything else falls
-    through to :func:`_checked_record`, which accepts it or words the error. One loop and
-    no call per plainly valid record: the speed of reading is this loop's.
+    through to :func:`ccslam.logrules.checked_record`, which accepts it, words the error or
+    skips it. One loop and no call per plainly valid record: the speed of reading is its.
     """
     add_odom_t, add_odom_v, add_odom_w = (c.append for c in columns["odom"])
     add_lm_t, add_lm_sig, add_lm_range, add_lm_bearing = (c.append for c in columns["landmark"])
@@ -318,7 +185,7 @@ def _read_records(
                     continue
         except (ValueError, TypeError, KeyError, RecursionError):
             pass  # not UTF-8, not JSON, not an object, a key missing, or an empty line
-        record = _checked_record(raw, f"{source}:{lineno}", last_t, own)
+        record = checked_record(raw, f"{source}:{lineno}", last_t, own, skipped)
         if record is not None:
             kind, values = record
             for column, value in zip(columns[kind], values, strict=True):
@@ -365,12 +232,13 @@ def _wrapped(buffer: array[float]) -> FloatArray:
     return angles
 
 
-def read_log(path: str | os.PathLike[str]) -> RobotLog:
+def read_log(path: str | os.PathLike[str], *, skipped: _Counts | None = None) -> RobotLog:
     """Read a ``ccslam-log`` file, ``.jsonl`` or gzip-compressed ``.jsonl.gz``.
 
     Parameters
     ----------
     path : the log file; a name ending in ``.gz`` is read as gzip.
+    skipped : skip and count bad records (see :func:`read_log_stream`).
 
     Returns
     -------
@@ -389,14 +257,15 @@ def read_log(path: str | os.PathLike[str]) -> RobotLog:
     with open(source, "rb") as f:
         is_gz = f.peek(2)[:2] == GZIP_MAGIC
         if named_gz and not is_gz:
-            raise _error(f"{source}:1", "named .gz but not gzip-compressed")
+            raise line_error(f"{source}:1", "named .gz but not gzip-compressed")
         if is_gz and not named_gz:
-            raise _error(f"{source}:1", "gzip-compressed but not named .gz")
+            raise line_error(f"{source}:1", "gzip-compressed but not named .gz")
         if not is_gz:
-            return read_log_stream(f, source)
+            return read_log_stream(f, source, skipped=skipped)
         with gzip.GzipFile(fileobj=f, mode="rb") as gz:
             # a C-level line reader over the decompressor: GzipFile's own is Python
-            return read_log_stream(_gzip_lines(io.BufferedReader(gz, 1 << 16), source), source)
+            lines = _gzip_lines(io.BufferedReader(gz, 1 << 16), source)
+            return read_log_stream(lines, source, skipped=skipped)
 
 
 def _gzip_lines(f: IO[bytes], source: str) -> Iterator[bytes]:
@@ -406,7 +275,9 @@ def _gzip_lines(f: IO[bytes], source: str) -> Iterator[bytes]:
         for lineno, line in enumerate(f, 1):  # noqa: B007 (used after the loop)
             yield line
     except (EOFError, gzip.BadGzipFile, zlib.error) as e:
-        raise _error(f"{source}:{lineno + 1}", "gzip data is corrupt or truncated", str(e)) from e
+        raise line_error(
+            f"{source}:{lineno + 1}", "gzip data is corrupt or truncated", str(e)
+        ) from e
 
 
 # --- writing ----------------------------------------------------------------------
@@ -428,18 +299,18 @@ def _check_writable(log: RobotLog, dest: str) -> None:
     other = np.asarray(log.rb_other)
     bad = np.flatnonzero((other < 1) | (other == log.header.robot))
     if bad.size:
-        raise _error(where, "rb_other is not another robot's id", f"[{bad[0]}] {other[bad[0]]}")
+        raise line_error(where, "rb_other is not another robot's id", f"[{bad[0]}] {other[bad[0]]}")
     breach = log_breach(log)  # the reader's limits (ccslam.loglimits)
     if breach is not None:
-        raise _error(where, breach)
+        raise line_error(where, breach)
 
 
 def _check_writable_header(h: LogHeader, where: str) -> None:
     if isinstance(h.robot, bool) or not isinstance(h.robot, int | np.integer) or h.robot < 1:
-        raise _error(where, "header robot is not an integer >= 1", repr(h.robot))
+        raise line_error(where, "header robot is not an integer >= 1", repr(h.robot))
     clash = sorted(HEADER_KEYS & set(h.extra))
     if clash:
-        raise _error(where, "header extra keys clash with the format's keys", ", ".join(clash))
+        raise line_error(where, "header extra keys clash with the format's keys", ", ".join(clash))
 
 
 def _check_writable_columns(
@@ -449,25 +320,25 @@ def _check_writable_columns(
     sizes = {c.shape for c in columns}
     if len(sizes) != 1 or len(next(iter(sizes))) != 1:
         shapes = ", ".join(f"{n} {c.shape}" for n, c in zip(names, columns, strict=True))
-        raise _error(where, f"{kind} columns are not 1-d of one length", shapes)
+        raise line_error(where, f"{kind} columns are not 1-d of one length", shapes)
     for name, column in zip(names, columns, strict=True):
         integer = name in ("lm_sig", "rb_other")
         if integer and not np.issubdtype(column.dtype, np.integer):
-            raise _error(where, f"{name} is not an integer array", str(column.dtype))
+            raise line_error(where, f"{name} is not an integer array", str(column.dtype))
         if not integer and not np.all(np.isfinite(column)):
             i = int(np.argmin(np.isfinite(column)))
-            raise _error(where, f"{name} is not finite", f"{name}[{i}] = {float(column[i])!r}")
+            raise line_error(where, f"{name} is not finite", f"{name}[{i}] = {float(column[i])!r}")
     t = columns[0]
     back = np.flatnonzero(t[1:] < t[:-1])
     if back.size:
         i = int(back[0]) + 1
-        raise _error(
+        raise line_error(
             where, f"{names[0]} goes backwards", f"[{i}] {float(t[i])!r} < {float(t[i - 1])!r}"
         )
     if kind != "odom":
         bad = np.flatnonzero(columns[2] < 0.0)
         if bad.size:
-            raise _error(
+            raise line_error(
                 where, f"{names[2]} is negative", f"[{bad[0]}] {float(columns[2][bad[0]])!r}"
             )
 
@@ -491,7 +362,7 @@ def _header_line(header: LogHeader, dest: str) -> str:
     try:
         return json.dumps(obj, ensure_ascii=False, allow_nan=False) + "\n"
     except (TypeError, ValueError) as e:
-        raise _error(f"{dest}: cannot write the log", "header extra is not JSON", str(e)) from e
+        raise line_error(f"{dest}: cannot write the log", "header extra is not JSON", str(e)) from e
 
 
 def _record_chunks(log: RobotLog) -> Iterator[str]:
