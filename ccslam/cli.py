@@ -97,7 +97,7 @@ def _summary_line(name: str, robot_log: RobotLog) -> str:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from ccslam.inputs import claim_robot, log_files
+    from ccslam.inputs import claim_robot, log_files, skipped_line
     from ccslam.logio import read_log
 
     bad = 0
@@ -111,8 +111,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             bad += 1
     total = len(names) + bad
     for name in names:
+        skipped: dict[str, int] | None = {} if args.skip_bad_records else None
         try:
-            robot_log = read_log(name)
+            robot_log = read_log(name, skipped=skipped)
         except CcslamError as exc:
             print(f"error: {exc}", file=sys.stderr)
             bad += 1
@@ -128,6 +129,8 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             bad += 1
             continue
         print(_summary_line(name, robot_log))
+        if skipped:
+            print(skipped_line(name, skipped))
     if bad:
         print(f"{bad} of {total} logs invalid", file=sys.stderr)
         return 1
@@ -183,6 +186,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             overlap_threshold=args.overlap_threshold,
             refine=args.refine,
             lines_per_map=args.lines_per_map,
+            skip_bad_records=args.skip_bad_records,
             conf_paths=tuple(args.conf or ()),
         )
         result = run_pipeline(cfg, work)
@@ -229,6 +233,7 @@ def _print_truth_errors(global_map: GlobalMap, truth: Truth) -> None:
 
 
 def _print_run_summary(out: Path, result: RunResult) -> None:
+    from ccslam.inputs import skipped_line
     from ccslam.pipeline import PAIRS_SKIPPED
 
     g = result.global_map
@@ -250,6 +255,8 @@ def _print_run_summary(out: Path, result: RunResult) -> None:
         f"global map: {len(g.sig)} landmarks ({fused} seen by several robots, "
         f"{g.conflicts} conflicts) -> {out / 'global_map.json'}"
     )
+    for name, counts in result.skipped_records.items():
+        print(skipped_line(name, counts))
     for job in result.jobs:
         skipped = (
             f", {job.counter(*PAIRS_SKIPPED)} pairs skipped" if job.name == "global_map" else ""
@@ -389,6 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "logs", nargs="+", metavar="LOG", help=".jsonl or .jsonl.gz sensor logs, or folders of them"
     )
+    _add_skip_bad_records(p)
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("plot", help="draw a run's global map (and its truth) to a PNG")
@@ -405,6 +413,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(func=_cmd_scenarios)
     return parser
+
+
+def _add_skip_bad_records(p: Any) -> None:
+    p.add_argument(
+        "--skip-bad-records",
+        action="store_true",
+        help="skip and count (per log and rule) the records that break a rule; default: "
+        "refuse a log at its first bad line (a bad header is always refused)",
+    )
 
 
 def _add_refine_args(p: Any) -> None:
@@ -472,6 +489,7 @@ def _add_run(sub: Any) -> None:
         help="hadoop runner: manifest lines (map tasks of the paper) per YARN map container "
         "of job 1; the same maps for any K (default: 1)",
     )
+    _add_skip_bad_records(p)
     p.add_argument(
         "--seed",
         type=int_at_least(0),

@@ -67,6 +67,7 @@ class RunConfig:
     overlap_threshold: int = defaults.OVERLAP_THRESHOLD
     refine: str = defaults.REFINE
     lines_per_map: int = 1  # manifest lines per map task of job 1 on Hadoop
+    skip_bad_records: bool = False  # skip and count a log's bad records (else refuse it)
     conf_paths: tuple[str, ...] = ()
     hadoop_tmp_dir: str | None = None
     extra_args: tuple[str, ...] = ()
@@ -112,6 +113,8 @@ class RunResult:
     local_maps: Mapping[int, LocalMap]
     jobs: tuple[JobReport, ...]
     run_info: Mapping[str, Any] = field(default_factory=dict)
+    #: per log given (with ``--skip-bad-records``), its skipped records by rule
+    skipped_records: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
 
 
 def build_library_zip(dest: Path) -> Path:
@@ -298,7 +301,10 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
             *(cfg.lines_per_map, cfg.runner),
         )
     check_mrjob_confs(cfg.conf_paths, cfg.runner)
-    logs = find_logs(cfg.logs, hadoop_binaries()[0] if cfg.runner == "hadoop" else None)
+    # with bad records skipped, the tasks read cleaned copies: the same records as here
+    cleaned = workdir / "cleaned" if cfg.skip_bad_records else None
+    hadoop_bin = hadoop_binaries()[0] if cfg.runner == "hadoop" else None
+    logs = find_logs(cfg.logs, hadoop_bin, cleaned=cleaned)
     if not logs:
         raise PipelineError("no logs given")
     robots = [lg.robot for lg in logs]
@@ -505,7 +511,8 @@ def _run_jobs(cfg: RunConfig, plan: _Plan, workdir: Path) -> RunResult:
             seconds = time.perf_counter() - t0
             report2 = _report("global_map", seconds, runner2, cfg.runner, (max(n - 1, 1), 1))
     log.info("job 2/2 done in %.1f s: %d landmarks merged", report2.seconds, len(global_map.sig))
-    return RunResult(global_map=global_map, local_maps=local_maps, jobs=(report1, report2))
+    skipped = {lg.given: lg.skipped for lg in plan.logs if lg.skipped}
+    return RunResult(global_map, local_maps, (report1, report2), skipped_records=skipped)
 
 
 def default_workdir() -> tempfile.TemporaryDirectory[str]:

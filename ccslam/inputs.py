@@ -6,24 +6,27 @@ The modules whose job is I/O read here; the driver plans the jobs from what this
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ccslam.errors import PipelineError
-from ccslam.logio import read_log, read_log_stream
+from ccslam.logio import read_log, read_log_stream, write_log
 from ccslam.options import LogSize
 
 
 @dataclass(frozen=True, slots=True)
 class LogInput:
-    """A run's log: its robot, where it is, its name in a task's folder, its size."""
+    """A run's log: its robot, where it is, its name in a task's folder, its size; with
+    bad records skipped, the path given and the records skipped by rule."""
 
     robot: int
-    uri: str
+    uri: str  # what the tasks read: the log given, or its cleaned copy
     task_name: str  # its name in a task's working folder
     size: LogSize
+    given: str  # the log as the run was given it
+    skipped: Mapping[str, int] = field(default_factory=dict)  # skipped records by rule
 
 
 def is_uri(path: str) -> bool:
@@ -45,7 +48,9 @@ def _is_log_name(name: str) -> bool:
     return name.endswith((".jsonl", ".jsonl.gz"))
 
 
-def _read_uri_logs(uri: str, hadoop_bin: str | None) -> list[tuple[str, Any]]:
+def _read_uri_logs(
+    uri: str, hadoop_bin: str | None, skipped: dict[str, dict[str, int]] | None
+) -> list[tuple[str, Any]]:
     """Read and check the log at ``uri``, or every log in the folder it names."""
     from mrjob.fs.hadoop import HadoopFilesystem
 
@@ -62,35 +67,48 @@ def _read_uri_logs(uri: str, hadoop_bin: str | None) -> list[tuple[str, Any]]:
     out = []
     for f in files:
         try:
-            out.append((f, read_log_stream(_lines(fs.cat(f)), source=f)))
+            counts = None if skipped is None else skipped.setdefault(f, {})
+            out.append((f, read_log_stream(_lines(fs.cat(f)), source=f, skipped=counts)))
         except OSError as exc:
             raise PipelineError(f"{f}: cannot read ({exc})") from exc
     return out
 
 
-def find_logs(paths: Sequence[str], hadoop_bin: str | None = None) -> list[LogInput]:
+def find_logs(
+    paths: Sequence[str], hadoop_bin: str | None = None, *, cleaned: Path | None = None
+) -> list[LogInput]:
     """Resolve LOGS (files, folders of ``*.jsonl``/``*.jsonl.gz``, ``hdfs://`` URIs) and
     check each against the format before any job starts.
 
-    Robot ids must be unique among the logs; a folder with no log is an error.
+    Robot ids must be unique among the logs; a folder with no log is an error. With
+    ``cleaned`` (a folder), bad records are skipped and counted (``LogInput.skipped``,
+    :func:`ccslam.logio.read_log_stream`), and each log that had any is written into
+    ``cleaned`` without them: that copy is what the tasks read.
     """
+    skipped: dict[str, dict[str, int]] | None = None if cleaned is None else {}
     found: list[tuple[str, Any]] = []
     for p in paths:
         if is_uri(p):
-            found.extend(_read_uri_logs(p, hadoop_bin))
+            found.extend(_read_uri_logs(p, hadoop_bin, skipped))
         else:
-            found.extend((str(f), read_log(f)) for f in log_files(p))
+            for f in log_files(p):
+                counts = None if skipped is None else skipped.setdefault(str(f), {})
+                found.append((str(f), read_log(f, skipped=counts)))
     owners: dict[int, str] = {}
     sizes: dict[int, LogSize] = {}
     for uri, robot_log in found:
         claim_robot(owners, robot_log.robot, uri)
         sizes[robot_log.robot] = LogSize.of(uri, robot_log)
-    return [
-        LogInput(
-            rid, uri, f"robot-{rid}{'.jsonl.gz' if uri.endswith('.gz') else '.jsonl'}", sizes[rid]
-        )
-        for rid, uri in sorted(owners.items())
-    ]
+    inputs = []
+    for uri, robot_log in found:
+        rid, counts, read = robot_log.robot, {} if skipped is None else skipped[uri], uri
+        if counts and cleaned is not None:
+            cleaned.mkdir(exist_ok=True)
+            read = str(cleaned / f"robot-{rid}.jsonl")
+            write_log(read, robot_log)
+        task_name = f"robot-{rid}{'.jsonl.gz' if read.endswith('.gz') else '.jsonl'}"
+        inputs.append(LogInput(rid, read, task_name, sizes[rid], uri, counts))
+    return sorted(inputs, key=lambda lg: lg.robot)
 
 
 def log_files(given: str) -> list[Path]:
@@ -126,3 +144,10 @@ def claim_robot(owners: dict[int, str], robot: int, uri: str) -> None:
             f"robot {robot} is also {owners[robot]}"
         )
     owners[robot] = uri
+
+
+def skipped_line(name: str, counts: Mapping[str, int]) -> str:
+    """``LOG: skipped 3 bad records: 2 not JSON, 1 "t" went backwards``."""
+    rules = ", ".join(f"{n} {rule}" for rule, n in counts.items())
+    total = sum(counts.values())
+    return f"{name}: skipped {total} bad record{'' if total == 1 else 's'}: {rules}"

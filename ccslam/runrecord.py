@@ -70,7 +70,9 @@ def run_info(cfg: RunConfig, result: RunResult, *, scenario: str | None) -> dict
             "overlap_threshold": cfg.overlap_threshold,
             "refine": cfg.refine,
             "lines_per_map": cfg.lines_per_map,
+            "skip_bad_records": cfg.skip_bad_records,
         },
+        "skipped_records": {log: dict(rules) for log, rules in result.skipped_records.items()},
         "runner": cfg.runner,
         "refinement": refinement_info(result),
         "jobs": [
