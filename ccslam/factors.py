@@ -8,12 +8,12 @@ Keyframes
 Each robot gets one pose variable per *keyframe time* (:func:`keyframe_times`): its
 landmark-observation times, its robot-sighting times, the times other robots sighted it
 (inside its log span), its first and last record, and evenly spaced fill so that no gap
-exceeds ``max_gap`` (1 s by default) -- where the log has the records for it: a gap that
-holds fewer odometry records than it would need fill points gets instead the first
-odometry record of each ``max_gap`` of it, so that the keyframes grow with the records,
-not with the time a log spans (one odometry record at t = 1e9 after a minute of log
-would otherwise ask for a billion keyframes; the filter's step grid follows the same
-rule, :mod:`ccslam.schedule`).
+exceeds ``max_gap`` (1 s by default) -- where the log has the records for it, by the
+rule of the filter's step grid (:func:`ccslam.schedule.fill_times`, one function for
+both): a gap too sparse in odometry records gets instead the first record of each
+``max_gap`` of it, so that the keyframes grow with the records, not with the time a log
+spans (one odometry record at t = 1e9 after a minute of log would otherwise ask for a
+billion keyframes).
 
 Odometry
 --------
@@ -66,7 +66,7 @@ from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import FactorError
 from ccslam.geometry import rotation, wrap_angle
 from ccslam.records import RobotLog
-from ccslam.schedule import integrate_odometry
+from ccslam.schedule import fill_times, integrate_odometry
 
 #: the longest gap between two keyframes of a robot, seconds.
 KEYFRAME_GAP = 1.0
@@ -193,14 +193,6 @@ class FactorProblem:
         return tuple(sorted(linked))
 
 
-def _first_per_bin(t: FloatArray, start: float, width: float) -> FloatArray:
-    """The first of the ascending times ``t`` in each bin ``[start + k width, ...)``."""
-    if t.size == 0:
-        return t
-    k = np.floor((t - start) / width)
-    return np.asarray(t[np.concatenate([[True], k[1:] != k[:-1]])], dtype=np.float64)
-
-
 def keyframe_times(
     log: RobotLog, sighted_at: ArrayLike = (), max_gap: float = KEYFRAME_GAP
 ) -> FloatArray:
@@ -225,23 +217,8 @@ def keyframe_times(
     seen = np.asarray(sighted_at, dtype=np.float64).reshape(-1)
     seen = seen[(seen >= t0) & (seen <= t_end)]
     base = np.unique(np.concatenate([[t0, t_end], log.lm_t, log.rb_t, seen]))
-    gaps = np.diff(base)
-    n_fill = np.where(gaps > max_gap * (1.0 + 1e-9), np.ceil(gaps / max_gap - 1e-9) - 1.0, 0.0)
-    lo = np.searchsorted(log.odom_t, base[:-1], "right")
-    hi = np.searchsorted(log.odom_t, base[1:], "left")
-    sparse = n_fill > hi - lo
-    at_records = [
-        _first_per_bin(log.odom_t[lo[i] : hi[i]], base[i], max_gap) for i in np.flatnonzero(sparse)
-    ]
-    n_fill = np.where(sparse, 0, n_fill).astype(np.int64)
-    base = np.unique(np.concatenate([base, *at_records]))
-    if not n_fill.any():
-        return base
-    owner = np.repeat(np.arange(gaps.size), n_fill)
-    first = np.cumsum(n_fill) - n_fill
-    j = np.arange(owner.size) - first[owner] + 1  # j-th of n fill points: base + gap j/(n+1)
-    fill = base[owner] + gaps[owner] * j / (n_fill[owner] + 1)
-    return np.unique(np.concatenate([base, fill]))
+    fill = fill_times(base, np.asarray(log.odom_t, dtype=np.float64), max_gap)
+    return base if fill.size == 0 else np.unique(np.concatenate([base, fill]))
 
 
 def _check_times(log: RobotLog, times: ArrayLike) -> tuple[FloatArray, float]:

@@ -4,7 +4,7 @@ The filter (:mod:`ccslam.fastslam2`) takes one step per *step time*: every time 
 landmark observations (all observations of a timestamp form one group), every robot
 sighting, the log's first and last record, and enough extra times that no two steps are more
 than ``trajectory_dt`` apart where the odometry is that dense (elsewhere the odometry records'
-own times: the steps grow with the records, never with the span of time; :func:`_fill`).
+own times: the steps grow with the records, never with the span of time; :func:`fill_times`).
 Between two step times it never loops over odometry records:
 :func:`build_schedule` integrates the whole log's noise-free odometry once, vectorised over
 its segments (headings by ``cumsum``, positions by summed exact arcs), and keeps per step
@@ -88,14 +88,15 @@ class Schedule:
 
 
 def _step_times(log: RobotLog, t0: float, t_end: float, dt: float) -> FloatArray:
-    """Observation and sighting times, the span's ends, and fill (see :func:`_fill`)."""
+    """Observation and sighting times, the span's ends, and fill (see :func:`fill_times`)."""
     base = np.unique(np.concatenate([[t0, t_end], log.lm_t, log.rb_t]))
-    fill = _fill(base, np.asarray(log.odom_t, dtype=np.float64), dt)
+    fill = fill_times(base, np.asarray(log.odom_t, dtype=np.float64), dt)
     return base if fill.size == 0 else np.unique(np.concatenate([base, fill]))
 
 
-def _fill(base: FloatArray, odom_t: FloatArray, dt: float) -> FloatArray:
-    """The step times added between the ``base`` times, as many as the records allow.
+def fill_times(base: FloatArray, odom_t: FloatArray, dt: float) -> FloatArray:
+    """The times added between the ``base`` times, as many as the records allow (the
+    filter's steps here, the factor problem's keyframes in :mod:`ccslam.factors`).
 
     A gap of ``base`` longer than ``dt`` needs ``n = ceil(gap / dt) - 1`` evenly spaced
     fill times. A gap holding at least ``n - 1`` odometry records gets them (every gap of a

@@ -246,7 +246,7 @@ def test_standing_still_is_singular_and_the_problem_floors_it() -> None:
         assert c[2, 2] > 0.0
         assert c[1, 1] == pytest.approx(0.0, abs=1e-18)  # no lateral slip
     chain = build_problem([lg]).chains[1]
-    assert np.array_equal(chain.t, [0.0, 2.0, 3.0, 4.0, 5.0])  # no fill before the first record
+    assert np.array_equal(chain.t, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
     _, at_keys = preintegrate(lg, chain.t)
     assert np.allclose(chain.cov - at_keys, np.diag(COV_FLOOR_STD**2))
     assert np.all(np.linalg.eigvalsh(chain.cov) > 0.0)
@@ -275,6 +275,19 @@ def test_fill_keeps_every_gap_under_the_limit_where_the_log_has_records() -> Non
     # one record at t = 0 and none after: nothing to fill the gap with, none invented
     sparse = keyframe_times(_log(rows[:1], 3.5, 0.1, 0.1), sighted_at=[0.4])
     assert np.array_equal(sparse, [0.0, 0.4, 3.5])
+
+
+def test_a_dense_gap_is_filled_evenly_after_a_sparse_one() -> None:
+    # landmarks at 0, 100 and 105; odometry at 0 and 50, then every 0.1 s over [100, 105]
+    t = np.concatenate([[0.0, 50.0], np.arange(100.0, 105.0, 0.1)])
+    rows = np.column_stack([t, np.ones(t.size), np.zeros(t.size)])
+    lm_t = np.array([0.0, 100.0, 105.0])
+    lg = dataclasses.replace(_log(rows, 105.0, 0.1, 0.1), lm_t=lm_t)
+    lg = dataclasses.replace(
+        lg, lm_sig=np.ones(3, np.int64), lm_range=np.ones(3), lm_bearing=np.zeros(3)
+    )
+    want = [0.0, 50.0, 100.0, 101.0, 102.0, 103.0, 104.0, 105.0]
+    assert np.allclose(keyframe_times(lg), want)
 
 
 def test_preintegrate_refuses_times_outside_the_log() -> None:
