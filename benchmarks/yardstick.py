@@ -50,7 +50,6 @@ from ccslam.logio import read_log
 from ccslam.mapio import read_global_map, read_truth
 from ccslam.metrics import (
     MapScore,
-    interpolate_poses,
     landmarks_in_local_frame,
     score_global_map,
     truth_in_local_frame,
@@ -58,6 +57,7 @@ from ccslam.metrics import (
 from ccslam.outputs import write_bytes
 from ccslam.records import GlobalMap, Placement, Truth
 from ccslam.refine import HUBER_K
+from ccslam.smoothing import poses_at
 
 FIX_SIGMA = 1e-6
 MAX_ITERATIONS = 500
@@ -148,12 +148,6 @@ def build_graph(
 # ------------------------------------------------------------------ starts
 
 
-def _at_times(trajectory: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Poses of a ``(T, 4)`` trajectory at ``t``, times clipped into its span."""
-    traj = np.asarray(trajectory, dtype=np.float64).reshape(-1, 4)
-    return interpolate_poses(traj, np.clip(t, traj[0, 0], traj[-1, 0]))
-
-
 def _values(
     problem: FactorProblem,
     keys: Keys,
@@ -183,7 +177,7 @@ def start_from_truth(problem: FactorProblem, keys: Keys, truth: Truth) -> gtsam.
     """The truth in the master's frame: robot poses interpolated at the keyframes."""
     m = problem.master
     poses = {
-        r: _at_times(truth_in_local_frame(truth, r, frame=m).trajectory, ch.t)
+        r: poses_at(truth_in_local_frame(truth, r, frame=m).trajectory, ch.t)
         for r, ch in problem.chains.items()
     }
     sig, xy = landmarks_in_local_frame(truth, m)
@@ -196,7 +190,7 @@ def start_from_run(problem: FactorProblem, keys: Keys, gmap: GlobalMap) -> gtsam
     unaligned = [r for r in problem.chains if r not in gmap.trajectories]
     if unaligned:
         return f"robots {unaligned} are unaligned in the run: no start for them"
-    poses = {r: _at_times(gmap.trajectories[r], ch.t) for r, ch in problem.chains.items()}
+    poses = {r: poses_at(gmap.trajectories[r], ch.t) for r, ch in problem.chains.items()}
     lms = {int(s): xy for s, xy in zip(gmap.sig, gmap.mean, strict=True)}
     return _values(problem, keys, poses, lms)
 

@@ -26,14 +26,13 @@ import numpy as np
 
 from ccslam.errors import FactorError, RefineError
 from ccslam.factors import FactorProblem, build_problem
-from ccslam.records import GlobalMap, Placement, RefineSummary, RobotLog
+from ccslam.records import GlobalMap, Placement, RobotLog
 from ccslam.refine import RefineResult, refine
-from ccslam.smoothing import poses_at, summary_of
+from ccslam.smoothing import not_run, poses_at, summary_of
 
 
 def _kept(global_map: GlobalMap, robots: Sequence[int], reason: str) -> GlobalMap:
-    summary = RefineSummary(tuple(robots), 0, False, False, 0.0, 0.0, 1.0, 0, reason)
-    return dataclasses.replace(global_map, refine=summary)
+    return dataclasses.replace(global_map, refine=not_run(robots, reason))
 
 
 def _robots(global_map: GlobalMap, problem: FactorProblem) -> tuple[list[int], list[int]]:

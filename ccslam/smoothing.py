@@ -26,6 +26,7 @@ leaves the chosen particle's map as it was, and says why in ``LocalMap.refine``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -64,9 +65,13 @@ SECOND_START_S0 = 2.0
 SECOND_START_ITERATIONS = 1000
 
 
+def not_run(robots: Sequence[int], reason: str) -> RefineSummary:
+    """The record of a refinement that could not run (nothing solved, nothing applied)."""
+    return RefineSummary(tuple(robots), 0, False, False, 0.0, 0.0, 1.0, 0, reason)
+
+
 def _skipped(local_map: LocalMap, reason: str) -> LocalMap:
-    summary = RefineSummary((local_map.robot,), 0, False, False, 0.0, 0.0, 1.0, 0, reason)
-    return dataclasses.replace(local_map, refine=summary)
+    return dataclasses.replace(local_map, refine=not_run((local_map.robot,), reason))
 
 
 def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap, float]:
