@@ -59,29 +59,47 @@ def one_seed(args: argparse.Namespace, seed: int) -> dict[str, dict[str, float |
     logs = Path(args.data)
     if not logs.is_dir():  # a built-in scenario: this seed's world
         logs = work / "logs"
-        _simulate(args.data, seed, logs)
-    runs = []
-    for mode in MODES:
-        out = work / f"run-{mode}"
-        _ccslam(
-            "run", str(logs), "--out", str(out), "--force", "--runner", "inline",
-            "--seed", str(seed), "--refine", mode, "--particles", str(args.particles),
-            "--tasks-per-robot", str(args.tasks_per_robot),
-        )  # fmt: skip
-        runs.append(out)
+        if not (args.rejoint and logs.is_dir()):
+            _simulate(args.data, seed, logs)
+    runs = _runs(args, seed, logs, work)
     stick = [sys.executable, str(Path(__file__).with_name("yardstick.py")), str(logs)]
     stick += ["--ccslam-run", str(runs[-1])]
     stick += [a for r in runs[:-1] for a in ("--score-run", str(r))]
-    stick += ["--json", str(work / "yardstick.json"), *args.yardstick_args]
+    doc_path = work / ("yardstick-rejoint.json" if args.rejoint else "yardstick.json")
+    stick += ["--json", str(doc_path), *args.yardstick_args]
     if args.robust:
         stick.append("--robust")
     shown = subprocess.run(stick, check=True, capture_output=True, text=True).stdout
     print(f"## seed {seed}\n{shown}", flush=True)
-    doc = json.loads((work / "yardstick.json").read_text())
+    doc = json.loads(doc_path.read_text())
     rows = {"optimum": _figures(doc["scores"]["gtsam"]["score"])}
     for mode, run in zip(MODES, runs, strict=True):
         rows[mode] = _figures(doc["scores"][f"ccslam {run}"]["score"])
     return rows
+
+
+def _runs(args: argparse.Namespace, seed: int, logs: Path, work: Path) -> list[Path]:
+    """The none, local and joint runs' folders: run now, or (``--rejoint``) none and local
+    from an earlier bench in ``work`` and the joint map by ``rejoint.py`` from run-local."""
+    runs = []
+    for mode in MODES:
+        out = work / f"run-{mode}"
+        if args.rejoint and mode == "joint":
+            out = work / "run-rejoint"
+            rejoint = [sys.executable, str(Path(__file__).with_name("rejoint.py"))]
+            rejoint += [str(work / "run-local"), str(logs), "--out", str(out)]
+            print(subprocess.run(rejoint, check=True, capture_output=True, text=True).stdout)
+        elif args.rejoint:
+            if not (out / "global_map.json").exists():
+                raise SystemExit(f"--rejoint: no earlier {out}")
+        else:
+            _ccslam(
+                "run", str(logs), "--out", str(out), "--force", "--runner", "inline",
+                "--seed", str(seed), "--refine", mode, "--particles", str(args.particles),
+                "--tasks-per-robot", str(args.tasks_per_robot),
+            )  # fmt: skip
+        runs.append(out)
+    return runs
 
 
 def _simulate(name: str, seed: int, logs: Path) -> None:
@@ -126,6 +144,11 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--tasks-per-robot", type=int, default=100)
     ap.add_argument("--robust", action="store_true", help="the yardstick's Huber kernel")
     ap.add_argument("--work", default="/tmp/ccslam-bench-accuracy")
+    ap.add_argument(
+        "--rejoint",
+        action="store_true",
+        help="reuse the none and local runs in --work; the joint map by rejoint.py (no time)",
+    )
     ap.add_argument(
         "--yardstick-args", nargs=argparse.REMAINDER, default=[], help="passed on (e.g. --truth)"
     )

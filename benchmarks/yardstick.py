@@ -148,7 +148,7 @@ def build_graph(
 # ------------------------------------------------------------------ starts
 
 
-def _values(
+def values_at(
     problem: FactorProblem,
     keys: Keys,
     poses: dict[int, np.ndarray],
@@ -182,7 +182,7 @@ def start_from_truth(problem: FactorProblem, keys: Keys, truth: Truth) -> gtsam.
     }
     sig, xy = landmarks_in_local_frame(truth, m)
     lms = {int(s): p for s, p in zip(sig, xy, strict=True)}
-    return _values(problem, keys, poses, lms)
+    return values_at(problem, keys, poses, lms)
 
 
 def start_from_run(problem: FactorProblem, keys: Keys, gmap: GlobalMap) -> gtsam.Values | str:
@@ -192,7 +192,7 @@ def start_from_run(problem: FactorProblem, keys: Keys, gmap: GlobalMap) -> gtsam
         return f"robots {unaligned} are unaligned in the run: no start for them"
     poses = {r: poses_at(gmap.trajectories[r], ch.t) for r, ch in problem.chains.items()}
     lms = {int(s): xy for s, xy in zip(gmap.sig, gmap.mean, strict=True)}
-    return _values(problem, keys, poses, lms)
+    return values_at(problem, keys, poses, lms)
 
 
 def optimise(

@@ -303,3 +303,33 @@ def motion_step(poses: ArrayLike, v: ArrayLike, w: ArrayLike, dt: ArrayLike) -> 
     x = q[..., 0] + chord * np.cos(mid)
     y = q[..., 1] + chord * np.sin(mid)
     return np.stack(np.broadcast_arrays(x, y, wrap_angle(th + dth)), axis=-1)
+
+
+def log_map(err: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """SE(2)'s log map (gtsam ``Pose2.Logmap``) of poses and its Jacobian.
+
+    ``log(x, y, theta) = (alpha x + h y, -h x + alpha y, theta)`` with ``h = theta / 2`` and
+    ``alpha = h cot h``: the twist whose constant-velocity arc reaches the pose.
+
+    Parameters
+    ----------
+    err : (F, 3) poses, heading wrapped.
+
+    Returns
+    -------
+    (F, 3) the twists; (F, 3, 3) their derivatives wrt ``(x, y, theta)``.
+    """
+    q = np.asarray(err, dtype=np.float64).reshape(-1, 3)
+    x, y, th = q[:, 0], q[:, 1], q[:, 2]
+    h = 0.5 * th
+    small = np.abs(th) < 1e-3  # the series, where h cot h would cancel
+    safe = np.where(small, 1.0, h)
+    alpha = np.where(small, 1.0 - th**2 / 12.0 - th**4 / 720.0, safe / np.tan(safe))
+    dalpha = np.where(
+        small, -th / 6.0 - th**3 / 180.0, 0.5 / np.tan(safe) - 0.5 * safe / np.sin(safe) ** 2
+    )
+    jac = np.zeros((th.size, 3, 3))
+    jac[:, 0, 0], jac[:, 0, 1], jac[:, 0, 2] = alpha, h, dalpha * x + 0.5 * y
+    jac[:, 1, 0], jac[:, 1, 1], jac[:, 1, 2] = -h, alpha, -0.5 * x + dalpha * y
+    jac[:, 2, 2] = 1.0
+    return np.column_stack([alpha * x + h * y, -h * x + alpha * y, th]), jac

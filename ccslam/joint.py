@@ -7,7 +7,11 @@ it at once. So after the merge job 2's reducer solves the whole run's factor pro
 (:func:`ccslam.refine.refine`: every aligned robot's keyframe poses, every landmark by
 signature, every robot-to-robot sighting between aligned robots, the master's first pose
 fixed), started from the merged map: each robot's (smoothed) path carried into the global
-frame by its placement, and the merged landmarks.
+frame by its placement, and the merged landmarks. It is solved as GTSAM solves it:
+odometry errors by SE(2)'s log map, Levenberg's damping ``lambda I``
+(:mod:`ccslam.refine`). On MRCLAM Dataset 7, from the same merged map, Marquardt's
+damping stopped at cost 30 747 (27 589 by the additive error, the smoothing's), Levenberg's
+reaches 23 644, within 3e-4 of the 23 638 GTSAM reaches from there.
 
 The refined map replaces the merged one: landmarks with their marginal covariances,
 placements at each robot's refined first pose (with that pose's marginal covariance; the
@@ -69,7 +73,9 @@ def refine_global_map(
     start = {r: poses_at(global_map.trajectories[r], problem.chains[r].t) for r in robots}
     lms = {int(s): xy for s, xy in zip(global_map.sig.tolist(), global_map.mean, strict=True)}
     try:
-        res = refine(problem, robots, start, lms, anchor=master)
+        res = refine(
+            problem, robots, start, lms, anchor=master, damping="levenberg", odometry="log"
+        )
     except RefineError as exc:
         return _kept(global_map, robots, f"not refined: {exc}"), 0.0
     if not res.converged:

@@ -14,8 +14,14 @@ Variables: each included robot's keyframe poses ``x = (x, y, theta)`` (the ancho
 first pose excepted: it is the frame) and each landmark ``l = (x, y)`` its robots observed.
 Residuals, whitened (divided by their standard deviations):
 
-- odometry ``between(x_k, x_k+1) - delta_k`` (heading wrapped), whitened by the Cholesky
-  factor of its propagated covariance (``L^-1 e`` with ``cov = L L^T``);
+- odometry ``log(delta_k^-1 between(x_k, x_k+1))`` by default, SE(2)'s log map of the
+  error pose (gtsam's ``BetweenFactor<Pose2>``: the arc that one constant noise draw
+  drives), whitened by the Cholesky factor of the propagated covariance carried into that
+  pose's frame (:func:`ccslam.factors.cov_in_end_frame`; ``L^-1 e``, ``cov = L L^T``); or
+  the additive ``between - delta`` (heading wrapped) that ``cov`` is of. They agree to
+  first order, not where a heading error is large and a direction stiff: turning 0.19 rad
+  while moving 0.18 m where the odometry says "stood still" (sideways only the 1e-4 m
+  floor) costs 2.6 additively, as "straight, then turn", and 29 214 by the log map;
 - landmark observations ``range_bearing(x_k, l) - (range, bearing)``;
 - robot sightings ``range_bearing(x_k, p_other) - (range, bearing)``, ``p_other`` the
   seen robot's position at its keyframe of the same time.
@@ -24,9 +30,17 @@ The cost is ``sum_f rho(|e_f|^2)``: squares for odometry, Huber's ``rho`` on the
 measurement factors when ``robust`` (``rho(s) = s`` for ``s <= k^2``, ``2 k sqrt(s) - k^2``
 beyond, ``k`` = :data:`HUBER_K` whitened units: a gross outlier pulls with a bounded
 force). Each iteration re-weights (IRLS), builds ``H = J^T W J`` and ``g = J^T W e``, and
-solves ``(H + lambda diag(H)) dx = -g`` by a sparse LU; a step that lowers the cost is
-taken and ``lambda`` shrinks by the gain ratio (actual over predicted decrease; Nielsen's
-rule), else ``lambda`` grows.
+solves ``(H + D) dx = -g`` by a sparse LU; a step that lowers the cost is taken and the
+damping ``D`` shrinks, else it grows.
+
+Damping
+-------
+Levenberg's ``D = lambda I`` by default (gtsam's: ``lambda`` from 1e-5, divided or
+multiplied by 10), or Marquardt's ``D = lambda diag(H)`` (``lambda`` by the gain ratio,
+actual over predicted decrease: Nielsen's rule). Scaled by ``diag(H)``, the damping holds
+back the steps that turn whole paths across many stiff odometry factors: on MRCLAM
+Dataset 7's joint problem it stopped at 1.3 times the cost of the minimum that
+``lambda I`` and GTSAM reach from the same merged map (docs/results.md).
 
 Covariances
 -----------
@@ -45,19 +59,29 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import RefineError
-from ccslam.factors import FactorProblem
-from ccslam.geometry import point_from_range_bearing, wrap_angle
+from ccslam.factors import FactorProblem, cov_in_end_frame
+from ccslam.geometry import log_map, point_from_range_bearing, rotation, wrap_angle
+from ccslam.sparselu import ScaledLU
 
 #: Huber's threshold, in whitened units (|e| above it is down-weighted): sqrt of the 2-dof
 #: chi-square at 99 %, so that Gaussian data is left alone 99 times in 100.
 HUBER_K = math.sqrt(-2.0 * math.log(0.01))
+#: ``lambda diag(H)`` (Marquardt's, Nielsen's update of ``lambda``) or ``lambda I``
+#: (Levenberg's: gtsam's default, ``lambda`` from 1e-5, divided by 10 after a step that
+#: lowers the cost, else multiplied by 10). Module docstring, "Damping".
+Damping = Literal["marquardt", "levenberg"]
+#: an odometry factor's error: SE(2)'s log map of ``delta^-1 between`` (gtsam's, the
+#: arc one noise draw drives) or the additive ``between - delta`` (module docstring)
+OdometryError = Literal["log", "additive"]
+#: the smallest lambda of Levenberg's damping
+_LEVENBERG_MIN = 1e-9
 #: columns of H^-1 taken per solve when the covariances are extracted
 _CHUNK = 64
 #: m: below it a range-bearing factor's Jacobian is taken at this range. A bearing is not
@@ -176,7 +200,15 @@ def _pose_cols(layout: _Layout, robot: IntArray, k: IntArray) -> IntArray:
     return cols
 
 
-def _odometry(problem: FactorProblem, layout: _Layout, x: Mapping[int, FloatArray]) -> _Linear:
+def _odometry(
+    problem: FactorProblem, layout: _Layout, x: Mapping[int, FloatArray], odometry: OdometryError
+) -> _Linear:
+    """Odometry residuals, additive ``between(x_k, x_k+1) - delta`` or by the log map.
+
+    The log map's (gtsam's ``BetweenFactor``) error pose is ``Q (between - delta)`` with
+    ``Q = blockdiag(R(-delta_theta), 1)`` (heading wrapped), its log map whitened by the
+    covariance carried into that frame (:func:`ccslam.factors.cov_in_end_frame`).
+    """
     es, jacs, colss = [], [], []
     for r in layout.robots:
         ch = problem.chains[r]
@@ -185,21 +217,29 @@ def _odometry(problem: FactorProblem, layout: _Layout, x: Mapping[int, FloatArra
         a, b = x[r][:-1], x[r][1:]
         c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
         dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-        e = np.column_stack(
+        additive = np.column_stack(
             [
                 c * dx + s * dy - ch.delta[:, 0],
                 -s * dx + c * dy - ch.delta[:, 1],
                 wrap_angle(b[:, 2] - a[:, 2] - ch.delta[:, 2]),
             ]
         )
-        jac = np.zeros((e.shape[0], 3, 6))
+        jac = np.zeros((additive.shape[0], 3, 6))
         jac[:, 0, 0], jac[:, 0, 1], jac[:, 0, 2] = -c, -s, -s * dx + c * dy
         jac[:, 1, 0], jac[:, 1, 1], jac[:, 1, 2] = s, -c, -c * dx - s * dy
         jac[:, 0, 3], jac[:, 0, 4] = c, s
         jac[:, 1, 3], jac[:, 1, 4] = -s, c
         jac[:, 2, 2], jac[:, 2, 5] = -1.0, 1.0
-        try:
-            linv = np.linalg.inv(np.linalg.cholesky(ch.cov))  # whitening: L^-1 e
+        e, cov = additive, ch.cov
+        if odometry == "log":
+            q = np.zeros((additive.shape[0], 3, 3))
+            q[:, :2, :2] = rotation(-ch.delta[:, 2])
+            q[:, 2, 2] = 1.0
+            e, dlog = log_map(np.einsum("fab,fb->fa", q, additive))
+            jac = np.einsum("fab,fbc,fcd->fad", dlog, q, jac)
+            cov = cov_in_end_frame(ch.delta, ch.cov)
+        try:  # whitening: L^-1 e
+            linv = np.linalg.inv(np.linalg.cholesky(cov))
         except np.linalg.LinAlgError as exc:  # a covariance beyond float64 (extreme sigmas)
             raise RefineError(f"refine: robot {r}'s odometry covariance: {exc}") from exc
         es.append(np.einsum("fab,fb->fa", linv, e))
@@ -262,10 +302,14 @@ def _gather(x: Mapping[int, FloatArray], robot: IntArray, k: IntArray) -> FloatA
 
 
 def _linearise(
-    problem: FactorProblem, layout: _Layout, x: Mapping[int, FloatArray], lms: FloatArray
+    problem: FactorProblem,
+    layout: _Layout,
+    x: Mapping[int, FloatArray],
+    lms: FloatArray,
+    odometry: OdometryError,
 ) -> list[_Linear]:
     return [
-        _odometry(problem, layout, x),
+        _odometry(problem, layout, x, odometry),
         _landmark_obs(problem, layout, x, lms),
         _sighting_obs(problem, layout, x),
     ]
@@ -364,6 +408,8 @@ def refine(
     robust: bool = True,
     max_iterations: int = 200,
     tolerance: float = 1e-8,
+    damping: Damping = "levenberg",
+    odometry: OdometryError = "log",
 ) -> RefineResult:
     """The least-squares solution of the problem restricted to ``robots`` (module docstring).
 
@@ -380,6 +426,8 @@ def refine(
     robust : Huber's kernel on the measurement factors.
     max_iterations : LM iterations at most; tolerance : the relative cost change, or the
         largest change of an unknown (m, rad), below which it stops.
+    damping : how a step is damped (:data:`Damping`).
+    odometry : how an odometry factor measures its error (:data:`OdometryError`).
 
     Returns
     -------
@@ -397,18 +445,40 @@ def refine(
     x = {r: np.asarray(initial_poses[r], dtype=np.float64).copy() for r in layout.robots}
     x[anchor][0] = 0.0
     lms = _initial_landmarks(problem, layout, x, dict(initial_landmarks or {}))
-    parts = _linearise(problem, layout, x, lms)
-    cost = before = _cost(parts, robust)
-    lam, nu, iterations, converged = 1e-4, 2.0, 0, False
+    parts = _linearise(problem, layout, x, lms, odometry)
+    start = _State(x, lms, parts, 0, False, _cost(parts, robust), _cost(parts, robust))
+    state = _iterate(
+        problem, layout, start, robust=robust, max_iterations=max_iterations,
+        tolerance=tolerance, damping=damping, odometry=odometry,
+    )  # fmt: skip
+    return _finish(problem, layout, state, robust, t0)
+
+
+def _iterate(
+    problem: FactorProblem,
+    layout: _Layout,
+    st: _State,
+    *,
+    robust: bool,
+    max_iterations: int,
+    tolerance: float,
+    damping: Damping,
+    odometry: OdometryError,
+) -> _State:
+    """Levenberg-Marquardt from ``st`` (the module docstring; :data:`Damping`)."""
+    x, lms, parts, cost = st.poses, st.landmarks, st.parts, st.cost
+    marquardt = damping == "marquardt"
+    lam, nu, iterations, converged = (1e-4 if marquardt else 1e-5), 2.0, 0, False
     while iterations < max_iterations and not converged:
         iterations += 1
         h, g = _normal_equations(parts, layout.n, robust)
         diag = h.diagonal()
         floor = 1e-12 * max(1.0, float(diag.max()))
         while True:
-            step = -_solve((h + sp.diags(lam * (diag + floor))).tocsc(), g)
+            d = lam * (diag + floor) if marquardt else np.full(layout.n, lam)
+            step = -ScaledLU(h + sp.diags(d), "normal equations").solve(g)
             nx, nl = _apply(layout, x, lms, step)
-            nparts = _linearise(problem, layout, nx, nl)
+            nparts = _linearise(problem, layout, nx, nl, odometry)
             ncost = _cost(nparts, robust)
             # the gain ratio: actual over predicted decrease of the cost e^T W e, whose
             # Gauss-Newton model is cost + 2 step.g + step.H step
@@ -420,62 +490,24 @@ def refine(
                     np.max(np.abs(step), initial=0.0) <= tolerance
                 )
                 x, lms, parts, cost = nx, nl, nparts, ncost
-                lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)  # Nielsen's update
-                nu = 2.0
+                if marquardt:
+                    lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)  # Nielsen's update
+                    nu = 2.0
+                else:
+                    lam = max(lam / 10.0, _LEVENBERG_MIN)  # gtsam's fixed factor
                 break
-            lam *= nu
-            nu *= 2.0
+            lam, nu = (lam * nu, nu * 2.0) if marquardt else (lam * 10.0, nu)
             if lam > 1e12:
                 converged = True  # no step lowers the cost: a minimum to the solver's precision
                 break
-    state = _State(x, lms, parts, iterations, converged, before, cost)
-    return _finish(problem, layout, state, robust, t0)
-
-
-class _Factor:
-    """A sparse LU of a symmetric positive definite matrix, scaled to a unit diagonal.
-
-    ``A = D^-1/2 S D^-1/2`` with ``S`` of unit diagonal: the unknowns' scales differ by
-    orders (a landmark seen a thousand times, a heading held by a standing robot), and
-    the scaling keeps the factorisation's error at that of ``S``'s condition. The order
-    ``MMD_AT_PLUS_A`` (minimum degree on the symmetric pattern) gave the least fill on
-    these problems (a chain of poses per robot and a dense border of landmarks). The
-    matrix is symmetric positive definite, so no pivoting is needed: SuperLU's symmetric
-    mode with the diagonal as pivots keeps the minimum-degree order, which on
-    small-4robots' joint problem (4109 unknowns) cut the factors' fill from 625k to 151k
-    entries and the factorisation from 0.29 s to 0.07 s.
-    """
-
-    def __init__(self, a: sp.csc_matrix, what: str) -> None:
-        diag = a.diagonal()
-        if not np.all(diag > 0.0):
-            raise RefineError(f"refine: the {what} has a zero or negative diagonal entry")
-        self.d = 1.0 / np.sqrt(diag)
-        scale = sp.diags(self.d)
-        try:
-            self.lu = spla.splu(
-                (scale @ a @ scale).tocsc(),
-                permc_spec="MMD_AT_PLUS_A",
-                diag_pivot_thresh=0.0,
-                options={"SymmetricMode": True},
-            )
-        except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
-            raise RefineError(f"refine: the {what} is singular ({exc})") from exc
-
-    def solve(self, b: FloatArray) -> FloatArray:
-        d = self.d if b.ndim == 1 else self.d[:, None]
-        return np.asarray(d * self.lu.solve(d * b), dtype=np.float64)
-
-
-def _solve(a: sp.csc_matrix, b: FloatArray) -> FloatArray:
-    return _Factor(a, "normal equations").solve(b)
+    return _State(x, lms, parts, iterations, converged, st.cost_before, cost)
 
 
 def _covariances(
     h: sp.csc_matrix, layout: _Layout, scale: float
 ) -> tuple[FloatArray, dict[int, FloatArray]]:
     """Landmark marginals (L, 2, 2) and first-pose covariances from columns of ``H^-1``."""
-    lu = _Factor(h, "information matrix")
+    lu = ScaledLU(h, "information matrix")
     wanted = [layout.lm0 + np.arange(2 * layout.sig.size)]
     starts = [r for r in layout.robots if layout.pose_col[r][0] >= 0]
     wanted += [layout.pose_col[r][0] + np.arange(3) for r in starts]

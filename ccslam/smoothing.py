@@ -35,7 +35,7 @@ from ccslam.errors import FactorError, RefineError
 from ccslam.factors import FactorProblem, build_problem, compose_chain
 from ccslam.metrics import interpolate_poses
 from ccslam.records import LocalMap, RefineSummary, RobotLog, RobotSightings
-from ccslam.refine import RefineResult, refine
+from ccslam.refine import Damping, OdometryError, RefineResult, refine
 
 
 def poses_at(trajectory: FloatArray, t: FloatArray) -> FloatArray:
@@ -59,6 +59,11 @@ def summary_of(res: RefineResult, applied: bool, reason: str) -> RefineSummary:
     )
 
 
+#: the smoothing's solver: Marquardt's damping, the additive odometry error, as before the
+#: joint solve took gtsam's (:mod:`ccslam.refine`); kept so that job 1's maps keep their
+#: bytes until the smoothing is measured with them on every benchmark
+JOB1_DAMPING: Damping = "marquardt"
+JOB1_ODOMETRY: OdometryError = "additive"
 #: the variance factor above which the smoothing is also started from dead reckoning
 SECOND_START_S0 = 2.0
 #: iterations allowed from dead reckoning (a far start: 237 on Dataset 7's robot 3)
@@ -100,7 +105,10 @@ def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap
     start = {rid: poses_at(local_map.trajectory, chain.t)}
     lms = {int(s): xy for s, xy in zip(local_map.sig.tolist(), local_map.mean, strict=True)}
     try:
-        res, how = refine(problem, [rid], start, lms, anchor=rid), "the chosen path"
+        res = refine(
+            problem, [rid], start, lms, anchor=rid, damping=JOB1_DAMPING, odometry=JOB1_ODOMETRY
+        )
+        how = "the chosen path"
         if res.variance_factor > SECOND_START_S0:
             res, how = _second_start(problem, rid, start[rid][0], res)
     except RefineError as exc:
@@ -118,7 +126,15 @@ def _second_start(
     (its time includes both solves); and which start it came from, in words."""
     chain = problem.chains[rid]
     start = {rid: compose_chain(chain.delta, first)}
-    other = refine(problem, [rid], start, anchor=rid, max_iterations=SECOND_START_ITERATIONS)
+    other = refine(
+        problem,
+        [rid],
+        start,
+        anchor=rid,
+        max_iterations=SECOND_START_ITERATIONS,
+        damping=JOB1_DAMPING,
+        odometry=JOB1_ODOMETRY,
+    )
     seconds = res.seconds + other.seconds
     if other.converged and other.cost_after < res.cost_after:
         return dataclasses.replace(other, seconds=seconds), "dead reckoning (lower cost)"

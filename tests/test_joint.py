@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 from functools import cache
 
 import numpy as np
 import pytest
+from _env import REPO
 
+from ccslam.factors import build_problem
 from ccslam.fastslam2 import run_islands
 from ccslam.joint import refine_global_map
 from ccslam.metrics import score_global_map
@@ -86,3 +89,27 @@ def test_missing_logs_leave_the_merged_map_and_say_why() -> None:
     for name in ("sig", "mean", "cov"):
         assert np.array_equal(getattr(refined, name), getattr(merged, name))
     assert refined.placements == merged.placements
+
+
+def test_the_joint_solve_reaches_gtsam_s_minimum_from_the_merged_map() -> None:
+    """The same start, the same factors (odometry by Pose2's log map), the same minimum:
+    the joint solve's cost is gtsam's (twice its error) from the merged map."""
+    gtsam = pytest.importorskip("gtsam")  # the bench extra
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import yardstick
+
+    sim, merged = _sim(1), _merged(1)
+    refined, _ = refine_global_map(merged, {lg.robot: lg for lg in sim.logs})
+    assert refined.refine is not None
+    assert refined.refine.applied
+    problem = build_problem(sim.logs)
+    keys = yardstick.make_keys(problem)
+    graph = yardstick.build_graph(problem, keys, True)
+    start = yardstick.start_from_run(problem, keys, merged)
+    assert not isinstance(start, str)
+    assert 2.0 * graph.error(start) == pytest.approx(refined.refine.cost_before, rel=1e-6)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    best = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
+    assert 2.0 * graph.error(best) == pytest.approx(refined.refine.cost_after, rel=1e-7)

@@ -14,7 +14,7 @@ from _env import REPO
 from ccslam.arrays import FloatArray
 from ccslam.errors import RefineError
 from ccslam.factors import FactorProblem, build_problem, compose_chain
-from ccslam.geometry import between, compose, wrap_angle
+from ccslam.geometry import between, compose, log_map, motion_step, wrap_angle
 from ccslam.metrics import interpolate_poses, landmarks_in_local_frame, nees, truth_in_local_frame
 from ccslam.records import RobotLog, SensorNoise
 from ccslam.refine import HUBER_K, RefineResult, refine
@@ -66,6 +66,21 @@ def _landmark_errors(sim: Simulation, res: RefineResult) -> tuple[FloatArray, Fl
     sig, xy = landmarks_in_local_frame(sim.truth, res.anchor)
     true = xy[np.searchsorted(sig, res.sig)]
     return res.landmarks - true, true
+
+
+def test_the_log_map_of_an_arc_is_its_twist_and_its_jacobian_is_the_derivative() -> None:
+    rng = np.random.default_rng(5)
+    v, w = rng.uniform(-2.0, 2.0, 200), rng.uniform(-3.0, 3.0, 200)
+    w[:20] *= 1e-5  # the series branch
+    arc = motion_step(np.zeros((200, 3)), v, w, np.ones(200))
+    twist, jac = log_map(arc)
+    np.testing.assert_allclose(twist, np.column_stack([v, np.zeros(200), w]), atol=1e-12)
+    eps, numeric = 1e-6, np.zeros_like(jac)
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = eps
+        numeric[:, :, i] = (log_map(arc + d)[0] - log_map(arc - d)[0]) / (2.0 * eps)
+    np.testing.assert_allclose(jac, numeric, atol=1e-8)
 
 
 def test_noise_free_logs_give_the_truth_exactly() -> None:
@@ -190,10 +205,15 @@ def test_the_optimum_is_gtsam_s() -> None:
         params.setAbsoluteErrorTol(1e-14)
         values = yardstick.start_from_truth(problem, keys, sim.truth)
         best = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-        # gtsam's error is half our cost. Its between factor measures the odometry error by
-        # Pose2's log map, ours additively (factors' module docstring): they agree to first
-        # order, so the optima differ by far less than the noise, not to the last digit.
-        assert 2.0 * graph.error(best) == pytest.approx(ours.cost_after, rel=1e-5)
+        # gtsam's error is half our cost; both measure the odometry error by Pose2's log
+        # map, so the costs agree far from the optimum too (dead reckoning: every
+        # residual large), and the optima to the solvers' precision
+        far = _odometry_start(problem, sim)
+        start = refine(problem, robots, far, anchor=problem.master, robust=robust,
+                       max_iterations=1)  # fmt: skip
+        at_far = 2.0 * graph.error(yardstick.values_at(problem, keys, far, {}))
+        assert at_far == pytest.approx(start.cost_before, rel=1e-9)
+        assert 2.0 * graph.error(best) == pytest.approx(ours.cost_after, rel=1e-7)
         for i, s in enumerate(ours.sig.tolist()):
             xy = np.asarray(best.atPoint2(keys.landmark(s)))
-            assert np.max(np.abs(xy - ours.landmarks[i])) < 1e-3
+            assert np.max(np.abs(xy - ours.landmarks[i])) < 1e-5

@@ -18,7 +18,13 @@ from ccslam.records import LocalMap, RobotLog
 from ccslam.refine import refine
 from ccslam.scenario import load_scenario, with_overrides
 from ccslam.sim import Simulation, simulate
-from ccslam.smoothing import SECOND_START_S0, poses_at, smooth_local_map
+from ccslam.smoothing import (
+    JOB1_DAMPING,
+    JOB1_ODOMETRY,
+    SECOND_START_S0,
+    poses_at,
+    smooth_local_map,
+)
 
 SEEDS = tuple(range(10))
 
@@ -112,21 +118,48 @@ def test_a_log_that_cannot_be_smoothed_keeps_the_chosen_map() -> None:
     assert np.array_equal(kept.trajectory, chosen.trajectory)
 
 
+def _flipped() -> tuple[RobotLog, LocalMap, FloatArray]:
+    """small-4robots' robot 1, its chosen map, and that map's path turned by pi over its
+    second half (a particle gone wrong)."""
+    log = _sim(0).logs[0]
+    chosen = run_island(log, 1, np.random.default_rng(0))
+    traj = chosen.trajectory.copy()
+    half = traj.shape[0] // 2
+    traj[half:, 1:3] = traj[half, 1:3] - (traj[half:, 1:3] - traj[half, 1:3])
+    traj[half:, 3] = wrap_angle(traj[half:, 3] + np.pi)
+    return log, chosen, traj
+
+
+def test_levenberg_s_damping_leaves_the_false_minimum_marquardt_s_stays_in() -> None:
+    """From the flipped path Marquardt's damping ends far from the noise model (variance
+    factor 30), Levenberg's (the joint solve's) at the good path's minimum, whichever
+    odometry error: the damping, not the model, decides."""
+    log, chosen, traj = _flipped()
+    good, _ = smooth_local_map(chosen, log)
+    assert good.refine is not None
+    problem = build_problem([log])
+    start = {log.robot: poses_at(traj, _keys(log))}
+    for odometry in ("additive", "log"):
+        stuck = refine(problem, [log.robot], start, anchor=log.robot, damping="marquardt",
+                       odometry=odometry)  # fmt: skip
+        freed = refine(problem, [log.robot], start, anchor=log.robot, damping="levenberg",
+                       odometry=odometry)  # fmt: skip
+        assert stuck.converged
+        assert freed.converged
+        assert stuck.variance_factor > 10.0
+        assert freed.variance_factor < 1.5
+        assert freed.cost_after == pytest.approx(good.refine.cost_after, rel=1e-4)
+
+
 def test_a_start_in_a_false_minimum_is_solved_again_from_dead_reckoning() -> None:
     """A chosen path whose heading is flipped over a stretch (a particle gone wrong) ends
     in a minimum far from the noise model; dead reckoning, the second start, finds the
     minimum the good path finds."""
-    sim = _sim(0)
-    log = sim.logs[0]
-    chosen = run_island(log, 1, np.random.default_rng(0))
+    log, chosen, traj = _flipped()
     good, _ = smooth_local_map(chosen, log)
-    traj = chosen.trajectory.copy()
-    half = traj.shape[0] // 2
-    traj[half:, 1:3] = traj[half, 1:3] - (traj[half:, 1:3] - traj[half, 1:3])  # turned by pi
-    traj[half:, 3] = wrap_angle(traj[half:, 3] + np.pi)
     bad = dataclasses.replace(chosen, trajectory=traj)
     first = refine(build_problem([log]), [log.robot], {log.robot: poses_at(traj, _keys(log))},
-                   anchor=log.robot)  # fmt: skip
+                   anchor=log.robot, damping=JOB1_DAMPING, odometry=JOB1_ODOMETRY)  # fmt: skip
     assert first.variance_factor > SECOND_START_S0
     fixed, _ = smooth_local_map(bad, log)
     assert fixed.refine is not None

@@ -62,7 +62,7 @@ def test_noise_free_data_costs_nothing_at_the_truth_and_lm_returns_there() -> No
         for r, ch in problem.chains.items()
     }
     sig, xy = landmarks_in_local_frame(sim.truth, 1)
-    at_truth = yardstick._values(problem, keys, poses, dict(zip(sig.tolist(), xy, strict=True)))
+    at_truth = yardstick.values_at(problem, keys, poses, dict(zip(sig.tolist(), xy, strict=True)))
     assert graph.error(at_truth) < 1e-6
     rng = np.random.default_rng(0)
     moved = gtsam.Values()
