@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from ccslam import defaults
-from ccslam.errors import PipelineError, UsageError
-from ccslam.inputs import LogInput, find_logs, is_uri
+from ccslam.errors import CcslamError, PipelineError, UsageError
+from ccslam.inputs import LogInput, find_logs, is_uri, user_named
 from ccslam.mapio import (
     candidate_from_dict,
     global_map_from_dict,
@@ -194,19 +194,26 @@ def counter_total(counters: list[dict[str, dict[str, int]]], group: str, name: s
     return sum(v.get(name, 0) for c in counters for g, v in c.items() if g.strip() == group)
 
 
-def _run_runner(runner: Any, what: str, runner_name: str) -> None:
+def _run_runner(runner: Any, what: str, runner_name: str, logs: Sequence[LogInput]) -> None:
     """``runner.run()``, with mrjob's and Hadoop's failures turned into a PipelineError.
 
-    mrjob has already logged the probable cause (a task's traceback) by then.
+    mrjob has already logged the probable cause (a task's traceback) by then. A task's own
+    ccslam error names the task's copy of a log; it is reworded to name the log given
+    (:func:`ccslam.inputs.user_named`).
     """
     from mrjob.step import StepFailedException
 
     try:
         runner.run()
+    except CcslamError as exc:  # the inline runner runs the tasks in this process
+        named = user_named(str(exc), logs)
+        if named == str(exc):
+            raise
+        raise type(exc)(named) from exc
     except (StepFailedException, OSError, subprocess.CalledProcessError) as exc:
         hint = " (is the cluster up? hadoop/cluster status)" if runner_name == "hadoop" else ""
         cause = _task_error(runner) if runner_name == "local" else None
-        why = f"a task failed: {cause}" if cause else str(exc)
+        why = f"a task failed: {user_named(cause, logs)}" if cause else str(exc)
         raise PipelineError(f"{what} failed on the {runner_name} runner{hint}: {why}") from exc
 
 
@@ -438,10 +445,10 @@ def _ship_names(logs: Sequence[LogInput], workdir: Path) -> list[str]:
 def _run_job1(cfg: RunConfig, plan: _Plan, job: Any, runner: Any) -> dict[int, LocalMap]:
     """Run job 1 (with progress on the local runners); its local maps, robot by robot."""
     if cfg.runner == "hadoop":  # Hadoop logs its own progress
-        _run_runner(runner, "job 1 (local maps)", cfg.runner)
+        _run_runner(runner, "job 1 (local maps)", cfg.runner, plan.logs)
     else:
         with TaskProgress(runner, plan.tasks, STATUS_DONE):
-            _run_runner(runner, "job 1 (local maps)", cfg.runner)
+            _run_runner(runner, "job 1 (local maps)", cfg.runner, plan.logs)
     local_maps: dict[int, LocalMap] = {}
     for robot, wire in _output(job, runner, cfg.runner == "hadoop"):
         local_maps[int(robot)] = candidate_from_dict(wire, f"robot {robot}").local_map
@@ -503,7 +510,7 @@ def _run_jobs(cfg: RunConfig, plan: _Plan, workdir: Path) -> RunResult:
         log.info("job 2/2 global map: %d followers to align to master robot %d", n - 1, plan.master)
         t0 = time.perf_counter()
         with _make_runner(job2, cfg.runner) as runner2:
-            _run_runner(runner2, "job 2 (global map)", cfg.runner)
+            _run_runner(runner2, "job 2 (global map)", cfg.runner, plan.logs)
             docs = [doc for _, doc in _output(job2, runner2, cfg.runner == "hadoop")]
             if len(docs) != 1:
                 raise PipelineError(f"job 2 produced {len(docs)} global maps, expected 1")

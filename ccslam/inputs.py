@@ -6,13 +6,15 @@ The modules whose job is I/O read here; the driver plans the jobs from what this
 
 from __future__ import annotations
 
+import contextlib
+import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ccslam.errors import PipelineError
-from ccslam.logio import read_log, read_log_stream, write_log
+from ccslam.logio import landmark_line, read_log, read_log_stream, write_log
 from ccslam.options import LogSize
 
 
@@ -151,3 +153,31 @@ def skipped_line(name: str, counts: Mapping[str, int]) -> str:
     rules = ", ".join(f"{n} {rule}" for rule, n in counts.items())
     total = sum(counts.values())
     return f"{name}: skipped {total} bad record{'' if total == 1 else 's'}: {rules}"
+
+
+#: how a task's message names its copy of a log: ``robot-1.jsonl (robot 1) t=6.25: ``
+_TASK_COPY = re.compile(
+    r"(?P<name>robot-\d+\.jsonl(?:\.gz)?)(?: \(robot (?P<robot>\d+)\))?(?: t=(?P<t>[^:\s]+))?: "
+)
+
+
+def user_named(message: str, logs: Sequence[LogInput]) -> str:
+    """A task's error as the user reads it: the task's copy of a log named by the log given.
+
+    ``robot-1.jsonl (robot 1) t=6.25: rest`` becomes ``GIVEN:LINE: robot 1 at t=6.25:
+    rest``, ``LINE`` the first landmark record at that time (:func:`landmark_line`; left
+    out for an ``hdfs://`` log, or when no line is one). A message that names no log of
+    ``logs`` comes back as it is.
+    """
+    m = _TASK_COPY.match(message)
+    lg = next((lg for lg in logs if m and lg.task_name == m["name"]), None)
+    if m is None or lg is None:
+        return message
+    line = None
+    if m["t"] is not None and not is_uri(lg.given):
+        with contextlib.suppress(ValueError):
+            line = landmark_line(lg.given, float(m["t"]))
+    where = lg.given if line is None else f"{lg.given}:{line}"
+    labels = [m["robot"] and f"robot {m['robot']}", m["t"] and f"t={m['t']}"]
+    what = " at ".join(label for label in labels if label)
+    return f"{where}: {what + ': ' if what else ''}{message[m.end() :]}"

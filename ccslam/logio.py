@@ -35,6 +35,7 @@ Choices where the format leaves room:
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import io
 import json
@@ -62,7 +63,15 @@ from ccslam.logrules import (
 from ccslam.outputs import atomic_write
 from ccslam.records import LogHeader, RobotLog
 
-__all__ = ["FORMAT", "VERSION", "log_to_lines", "read_log", "read_log_stream", "write_log"]
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "landmark_line",
+    "log_to_lines",
+    "read_log",
+    "read_log_stream",
+    "write_log",
+]
 
 GZIP_MAGIC = b"\x1f\x8b"
 
@@ -278,6 +287,30 @@ def _gzip_lines(f: IO[bytes], source: str) -> Iterator[bytes]:
         raise line_error(
             f"{source}:{lineno + 1}", "gzip data is corrupt or truncated", str(e)
         ) from e
+
+
+def landmark_line(path: str | os.PathLike[str], t: float) -> int | None:
+    """The number of the first line of the log file ``path`` that is a landmark record at
+    time ``t`` (a filter step's time, for a message naming the record); None when no line
+    is, or the file cannot be read.
+
+    A record is taken as it stands (a bad record skipped by ``--skip-bad-records`` may be
+    the one named); lines count from 1, as :func:`read_log_stream` counts them.
+    """
+    try:
+        with open(path, "rb") as f:
+            lines: Iterable[bytes] = f
+            if f.peek(2)[:2] == GZIP_MAGIC:
+                lines = io.BufferedReader(gzip.GzipFile(fileobj=f, mode="rb"), 1 << 16)
+            for lineno, raw in enumerate(lines, 1):
+                with contextlib.suppress(ValueError, TypeError, KeyError, RecursionError):
+                    obj = json.loads(raw)
+                    kind, at = obj["type"], obj["t"]
+                    if kind == "landmark" and type(at) in (int, float) and at == t:
+                        return lineno
+    except (OSError, EOFError, zlib.error):
+        return None
+    return None
 
 
 # --- writing ----------------------------------------------------------------------

@@ -7,7 +7,9 @@ are refused by the log reader (``FILE:LINE: rule``), so ``validate`` and ``run``
 
 from __future__ import annotations
 
+import gzip
 import json
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,7 +20,9 @@ from _edgelogs import header_line, make_log, write_lines
 from ccslam.cli import main
 from ccslam.errors import FilterError, LogFormatError
 from ccslam.fastslam2 import run_island
+from ccslam.inputs import LogInput, user_named
 from ccslam.logio import write_log
+from ccslam.options import LogSize
 from ccslam.records import RobotLog
 from ccslam.schedule import build_schedule
 
@@ -183,6 +187,72 @@ def test_what_the_arithmetic_still_cannot_carry_is_a_filter_error() -> None:
     log = make_log([0.0], [0.0], [0.0], lm=[(0.0, 1, 0.0, 0.0), (1.0, 1, 0.0, 0.0)])
     with pytest.raises(FilterError, match=r"t=1.0: importance weights .* are nan"):
         run_island(log, 4, np.random.default_rng(0))
+
+
+def _far_start(lines: list[str]) -> list[str]:
+    """An odometry record at t = -1e15 before the log: every line keeps every rule, but the
+    robot is driven 1e14 m out, where float64 cannot tell its landmarks from it."""
+    return [lines[0], '{"type": "odom", "t": -1e15, "v": 0.1, "w": 0.0}', *lines[1:]]
+
+
+@pytest.mark.parametrize(
+    ("runner", "skip"), [("inline", False), ("inline", True), ("local", False)]
+)
+def test_a_filter_error_inside_a_task_names_the_users_file_and_line(
+    small_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], runner: str, skip: bool
+) -> None:
+    # the log given under a name of the user's (the task reads its copy, robot-1.jsonl);
+    # with --skip-bad-records the task's copy (the cleaned log) is 2 lines shorter
+    logs = _pair(small_logs, tmp_path / "logs", _far_start)
+    lines = (logs / "robot-1.jsonl").read_text().splitlines()
+    if skip:
+        lines[2:2] = ["not json", '{"type": "odom"}']
+    given = logs / "sub dir" / "mine.jsonl"
+    given.parent.mkdir()
+    write_lines(given, lines)
+    (logs / "robot-1.jsonl").unlink()
+    out = tmp_path / "out"
+    args = ["--particles", "2", "--tasks-per-robot", "1", "--runner", runner]
+    args += ["--skip-bad-records"] if skip else []
+    assert main(["run", str(given), str(logs / "robot-2.jsonl"), "--out", str(out), *args]) == 1
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]
+    step = re.search(r"robot 1 at t=([^:]+): importance weights", last)
+    assert step is not None, last
+    # the line named is the first landmark record of that step's time in the user's file
+    line = next(
+        n
+        for n, text in enumerate(lines, 1)
+        if '"landmark"' in text and json.loads(text)["t"] == float(step[1])
+    )
+    assert f"{given}:{line}: robot 1 at t=" in last
+    assert "robot-1.jsonl" not in last
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_user_named_rewords_only_a_task_copy_of_a_log_of_the_run(tmp_path: Path) -> None:
+    given = tmp_path / "a.jsonl.gz"
+    with gzip.open(given, "wt") as f:
+        f.write(header_line() + "\n" + '{"type": "landmark", "t": 2, "sig": 1, "range": 1.0, ')
+        f.write('"bearing": 0.0}\n')
+    size = LogSize(str(given), 1, 1)
+    logs = [LogInput(1, str(given), "robot-1.jsonl.gz", size, str(given))]
+    hdfs = [LogInput(1, "hdfs:///x/a.jsonl.gz", "robot-1.jsonl.gz", size, "hdfs:///x/a.jsonl.gz")]
+    why = "robot-1.jsonl.gz (robot 1) t=2.0: importance weights are nan"
+    assert user_named(why, logs) == f"{given}:2: robot 1 at t=2.0: importance weights are nan"
+    assert (
+        user_named(why, hdfs)
+        == "hdfs:///x/a.jsonl.gz: robot 1 at t=2.0: importance weights are nan"
+    )
+    assert user_named("robot-1.jsonl.gz: no record", logs) == f"{given}: no record"
+    assert (
+        user_named("robot-2.jsonl (robot 2): n_particles", logs)
+        == "robot-2.jsonl (robot 2): n_particles"
+    )
+    assert user_named("other text", logs) == "other text"
+    # a time no landmark record has: the file, no line
+    assert user_named(why.replace("2.0", "3.0"), logs).startswith(f"{given}: robot 1 at t=3.0: ")
 
 
 @pytest.mark.parametrize(
