@@ -24,7 +24,7 @@ import numpy as np
 
 from ccslam import __version__, defaults
 from ccslam.errors import CcslamError, PipelineError, UsageError
-from ccslam.interrupts import Signals, Terminated
+from ccslam.interrupts import Signals, Terminated, scratch_prefix
 from ccslam.options import finite_float_at_least, int_at_least
 from ccslam.outputs import OutputDir, add_to_marker, check_file_target
 from ccslam.records import RobotLog
@@ -155,7 +155,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     outdir = OutputDir(out, "run", force=args.force, inputs=inputs)
     outdir.check()
     with contextlib.ExitStack() as stack:
-        work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ccslam-run-")))
+        scratch = tempfile.TemporaryDirectory(prefix=scratch_prefix())
+        work = Path(stack.enter_context(scratch))
         logs = list(args.logs)
         truth: Truth | None = None
         scenario_name = None

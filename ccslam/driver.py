@@ -474,6 +474,9 @@ def _run_jobs(cfg: RunConfig, plan: _Plan, workdir: Path) -> RunResult:
 
     n = len(plan.robots)
     base = [*_runner_args(cfg, plan.lib_zip), "--seed", str(cfg.seed), "--refine", cfg.refine]
+    # mrjob's temporary folders inside the run's scratch folder, where an interrupted
+    # command whose cleanup hung still finds them (ccslam.interrupts.remove_scratch)
+    base += ["--local-tmp-dir", str(workdir / "mrjob")]
     if cfg.runner == "hadoop":  # the driver has just put the inputs into HDFS
         base.append("--no-check-input-paths")
     # ---- job 1: local maps; the logs reach the tasks by mrjob's file shipping

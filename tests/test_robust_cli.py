@@ -4,6 +4,7 @@ left behind (docs/robustness.md, "Options, paths and interrupts")."""
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import re
 import signal
@@ -14,12 +15,14 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from ccslam import cli
 from ccslam.cli import main
 from ccslam.errors import PipelineError, UsageError
+from ccslam.interrupts import Signals
 from ccslam.islands import bytes_per_particle
 from ccslam.options import LogSize, check_memory, check_mrjob_confs
 from ccslam.outputs import MARKER, OutputDir, write_bytes
@@ -444,3 +447,78 @@ def test_an_interrupted_local_run_stops_cleanly(
     while _processes_in(private_tmp) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert _processes_in(private_tmp) == []
+
+
+def _hold_then_sigterm(lock: Any) -> None:
+    """A pool worker's ``with outqueue._wlock``: SIGTERM arrives while it holds the lock."""
+    with lock:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)
+
+
+def test_a_forked_worker_stopped_by_sigterm_releases_the_lock_it_holds() -> None:
+    # mrjob's local runner forks a multiprocessing pool; the pool's terminate() sends each
+    # worker SIGTERM and then needs the result queue's write lock. A worker that died on
+    # the spot while sending a result kept that lock held, and terminate() waited for ever
+    # (docs/robustness.md, "Runs that fail, and interrupts"). The signal is sent here at
+    # a fixed point, inside the lock, so that the test cannot pass by luck of timing.
+    ctx = multiprocessing.get_context("fork")
+    lock = ctx.Lock()
+    with Signals():
+        worker = ctx.Process(target=_hold_then_sigterm, args=(lock,))
+        worker.start()
+        worker.join(60)
+    assert worker.exitcode == 128 + signal.SIGTERM  # unwound by SystemExit, not killed
+    assert lock.acquire(timeout=10)  # the worker's `with` released it
+    lock.release()
+
+
+_HUNG_TERMINATE = """
+import sys, time
+import multiprocessing.pool
+from ccslam import cli, interrupts
+
+interrupts.CLEANUP_SECONDS = 3.0
+multiprocessing.pool.Pool.terminate = lambda self: time.sleep(600)  # the cleanup hangs
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_a_hung_cleanup_ends_by_the_watchdog_which_removes_the_scratch_folders(
+    tmp_path: Path, small_logs: Path, private_tmp: Path
+) -> None:
+    # the pool's terminate() made to hang whenever it is called: the interrupt below comes
+    # while job 1's pool runs, so the cleanup hangs for sure and the watchdog ends it
+    script = tmp_path / "hung.py"
+    script.write_text(_HUNG_TERMINATE)
+    out = tmp_path / "o"
+    args = ["run", str(small_logs), "--out", str(out), "--runner", "local"]
+    args += ["--particles", "400", "--tasks-per-robot", "4"]
+    proc = subprocess.Popen(
+        [sys.executable, str(script), *args],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "TMPDIR": str(private_tmp)},
+        start_new_session=True,
+    )
+    assert proc.stderr is not None
+    seen = ""
+    while "Running step 1 of 1" not in seen:
+        line = proc.stderr.readline()
+        assert line, seen
+        seen += line
+    while not _processes_in(private_tmp):  # job 1's pool is running its tasks
+        assert proc.poll() is None
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    err = seen + err
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted (cleanup did not finish in 3 s)", err
+    assert "Traceback" not in err  # the pool's workers were stopped too, and unwound
+    keys = _job_keys(err)
+    assert keys
+    assert f"{private_tmp}/ccslam-run-{proc.pid}-" in err  # mrjob's folder was in the scratch
+    assert list(private_tmp.iterdir()) == []
+    assert not [k for k in keys if Path(f"/tmp/wrapper.lock.{k}").exists()]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hung.py", "tmpdir"]

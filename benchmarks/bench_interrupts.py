@@ -1,0 +1,96 @@
+"""How often an interrupted local run's cleanup hangs (and the watchdog has to end it).
+
+Runs ``ccslam run`` on ``small-4robots`` (``--runner local --particles 400
+--tasks-per-robot 4``) again and again, and sends each run a signal some time after job 1
+starts (``Running step 1 of 1``): SIGINT to the process group (Ctrl-C) or SIGTERM to the
+process (``kill PID``), delays 0.1, 0.5, 1 and 2 s in turn. A run whose last line says
+``cleanup did not finish`` hung and was ended by the watchdog 30 s after the signal. Each
+round runs every code given once, in turn, so that the codes share the load alike.
+
+    .venv/bin/python benchmarks/bench_interrupts.py --rounds 20 \
+        --code after=. --code before=/work/main
+
+``--code NAME=DIR`` runs the ``ccslam`` package of the checkout ``DIR`` (put first on
+``PYTHONPATH``) with this interpreter. Prints one line per run, then the counts per code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from itertools import cycle
+from pathlib import Path
+
+from ccslam.logio import write_log
+from ccslam.scenario import load_scenario
+from ccslam.sim import simulate
+
+SIGNALS = [("SIGINT to the group", signal.SIGINT, True), ("SIGTERM", signal.SIGTERM, False)]
+DELAYS = [0.1, 0.5, 1.0, 2.0]
+
+
+def one_run(
+    code_dir: Path, logs: Path, scratch: Path, sig: tuple[str, int, bool], delay: float
+) -> str:
+    """One interrupted run: ``hung``, ``clean`` or what else it ended with."""
+    _, signum, to_group = sig
+    tmp = Path(tempfile.mkdtemp(dir=scratch))
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(code_dir)}
+    args = [sys.executable, "-m", "ccslam.cli", "run", str(logs), "--out", str(tmp / "o")]
+    args += ["--runner", "local", "--particles", "400", "--tasks-per-robot", "4"]
+    proc = subprocess.Popen(
+        args, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True
+    )
+    assert proc.stderr is not None
+    seen = ""
+    while "Running step 1 of 1" not in seen:
+        line = proc.stderr.readline()
+        if not line:
+            return f"ended before job 1 ({proc.wait()})"
+        seen += line
+    time.sleep(delay)
+    if to_group:
+        os.killpg(proc.pid, signum)
+    else:
+        proc.send_signal(signum)
+    _, err = proc.communicate(timeout=300)
+    last = err.strip().splitlines()[-1] if err.strip() else ""
+    if "cleanup did not finish" in last:
+        return "hung"
+    if last in ("interrupted", "terminated"):
+        return "clean"
+    return f"exit {proc.returncode}: {last[:80]}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=10)
+    parser.add_argument("--code", action="append", required=True, metavar="NAME=DIR")
+    args = parser.parse_args()
+    codes = [(n, Path(d).resolve()) for n, d in (c.split("=", 1) for c in args.code)]
+    with tempfile.TemporaryDirectory(prefix="bench-interrupts-") as scratch:
+        logs = Path(scratch) / "logs"
+        logs.mkdir()
+        for robot_log in simulate(load_scenario("small-4robots")).logs:
+            write_log(logs / f"robot-{robot_log.robot}.jsonl", robot_log)
+        counts: dict[str, Counter[str]] = {name: Counter() for name, _ in codes}
+        cases = cycle([(s, d) for d in DELAYS for s in SIGNALS])
+        for r in range(args.rounds):
+            sig, delay = next(cases)
+            for name, code_dir in codes:
+                got = one_run(code_dir, logs, Path(scratch), sig, delay)
+                counts[name][got] += 1
+                print(f"round {r + 1} {name}: {sig[0]} {delay} s after job 1 started: {got}")
+                sys.stdout.flush()
+    for name, counter in counts.items():
+        print(f"{name}: {dict(counter)}")
+
+
+if __name__ == "__main__":
+    main()
