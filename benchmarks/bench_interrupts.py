@@ -17,6 +17,7 @@ round runs every code given once, in turn, so that the codes share the load alik
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
@@ -35,37 +36,60 @@ SIGNALS = [("SIGINT to the group", signal.SIGINT, True), ("SIGTERM", signal.SIGT
 DELAYS = [0.1, 0.5, 1.0, 2.0]
 
 
+def _group(pgid: int) -> list[int]:
+    """The live processes of process group ``pgid`` (Linux ``/proc``)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
 def one_run(
     code_dir: Path, logs: Path, scratch: Path, sig: tuple[str, int, bool], delay: float
 ) -> str:
-    """One interrupted run: ``hung``, ``clean`` or what else it ended with."""
+    """One interrupted run: ``hung`` or ``clean``, or what else it ended with; then the
+    processes of its group still alive 5 s after it ended (killed then), and what it left
+    in its ``TMPDIR``."""
     _, signum, to_group = sig
     tmp = Path(tempfile.mkdtemp(dir=scratch))
     env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(code_dir)}
     args = [sys.executable, "-m", "ccslam.cli", "run", str(logs), "--out", str(tmp / "o")]
     args += ["--runner", "local", "--particles", "400", "--tasks-per-robot", "4"]
-    proc = subprocess.Popen(
-        args, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True
-    )
-    assert proc.stderr is not None
-    seen = ""
-    while "Running step 1 of 1" not in seen:
-        line = proc.stderr.readline()
-        if not line:
-            return f"ended before job 1 ({proc.wait()})"
-        seen += line
+    err_path = Path(scratch) / f"{tmp.name}.stderr"
+    with open(err_path, "w") as err_file:
+        proc = subprocess.Popen(args, stderr=err_file, env=env, start_new_session=True)
+    while "Running step 1 of 1" not in err_path.read_text():
+        if proc.poll() is not None:
+            return f"ended before job 1 ({proc.returncode})"
+        time.sleep(0.05)
     time.sleep(delay)
     if to_group:
         os.killpg(proc.pid, signum)
     else:
         proc.send_signal(signum)
-    _, err = proc.communicate(timeout=300)
-    last = err.strip().splitlines()[-1] if err.strip() else ""
+    proc.wait(timeout=300)
+    time.sleep(5.0)
+    left = _group(proc.pid)
+    for pid in left:  # what the run left running (the pool's workers, after a hang)
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    err = err_path.read_text().strip()
+    last = err.splitlines()[-1] if err else ""
     if "cleanup did not finish" in last:
-        return "hung"
-    if last in ("interrupted", "terminated"):
-        return "clean"
-    return f"exit {proc.returncode}: {last[:80]}"
+        got = "hung"
+    elif last in ("interrupted", "terminated"):
+        got = "clean"
+    else:
+        got = f"exit {proc.returncode}: {last[:80]}"
+    if left:
+        got += f", {len(left)} processes left"
+    kept = sorted(p.name for p in tmp.iterdir())
+    return f"{got}, TMPDIR holds {kept}" if kept else got
 
 
 def main() -> None:
@@ -74,6 +98,8 @@ def main() -> None:
     parser.add_argument("--code", action="append", required=True, metavar="NAME=DIR")
     args = parser.parse_args()
     codes = [(n, Path(d).resolve()) for n, d in (c.split("=", 1) for c in args.code)]
+    # as from a terminal: a shell's background job ignores SIGINT, and its children would
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     with tempfile.TemporaryDirectory(prefix="bench-interrupts-") as scratch:
         logs = Path(scratch) / "logs"
         logs.mkdir()

@@ -10,6 +10,8 @@ a watchdog exits after :data:`CLEANUP_SECONDS`, removing the command's scratch f
 from __future__ import annotations
 
 import contextlib
+import functools
+import logging  # noqa: F401 (its fork handlers must be registered before this module's)
 import os
 import shutil
 import signal
@@ -17,6 +19,26 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
+from types import FrameType
+from typing import Any
+
+#: the signals :class:`Signals` handles, held back while the process forks
+HANDLED = frozenset({signal.SIGINT, signal.SIGTERM})
+
+# A signal handler that raises while Python runs a fork handler (``logging``'s
+# ``_releaseLock`` after every fork) has its exception swallowed ("Exception ignored"): the
+# interrupt was lost, and the logging lock left held (seen: a pool forked by mrjob just as
+# Ctrl-C came). So SIGINT and SIGTERM are blocked before a fork and unblocked after it,
+# by handlers registered after ``logging``'s (so they run before it before a fork, and after
+# it after one). One that came meanwhile is delivered on unblocking, in a fork handler
+# still, so :class:`Signals` raises it again once Python has swallowed it; in a new worker
+# it is delivered after the worker's signal state is reset. (A thread that had blocked them
+# itself gets them unblocked after a fork.)
+os.register_at_fork(
+    before=functools.partial(signal.pthread_sigmask, signal.SIG_BLOCK, HANDLED),
+    after_in_parent=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
+    after_in_child=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
+)
 
 
 class Terminated(KeyboardInterrupt):
@@ -70,7 +92,7 @@ def remove_scratch() -> None:
 def _give_up(said: str, code: int) -> None:
     """Exit now: the cleanup after a signal hung. What is left of the scratch folders is
     removed here; a half-written output folder is removed by the next run that writes it.
-    Every process below this one gets SIGTERM, the pool's workers too (they unwind)."""
+    Every process below this one gets SIGTERM, the pool's workers too."""
     for child in _descendants(os.getpid()):
         with contextlib.suppress(OSError):
             os.kill(child, signal.SIGTERM)
@@ -78,6 +100,41 @@ def _give_up(said: str, code: int) -> None:
     sys.stderr.write(f"{said} (cleanup did not finish in {CLEANUP_SECONDS:g} s)\n")
     sys.stderr.flush()
     os._exit(code)
+
+
+#: how often a worker that holds a lock of the pool when SIGTERM comes looks again
+RETRY_SECONDS = 0.02
+
+
+def _holds_a_lock(frame: FrameType | None) -> bool:
+    """Whether this process holds a ``multiprocessing`` lock seen in the frames from ``frame``
+    out: a lock in a local variable, or the write lock of a queue (``SimpleQueue.put``).
+
+    The read lock a worker holds while it waits in ``SimpleQueue.get`` for a task does not
+    count: the pool's ``terminate()`` takes that lock before it sends SIGTERM, so a worker
+    holds it then only in the instant of taking it (``__enter__``), and otherwise waits.
+    """
+    from multiprocessing.queues import SimpleQueue
+    from multiprocessing.synchronize import SemLock
+
+    while frame is not None:
+        for value in list(frame.f_locals.values()):
+            lock = getattr(value, "_wlock", None) if isinstance(value, SimpleQueue) else value
+            # SemLock._semlock._is_mine(): held by this process (CPython's multiprocessing)
+            if isinstance(lock, SemLock) and getattr(lock, "_semlock")._is_mine():  # noqa: B009
+                return True
+        frame = frame.f_back
+    return False
+
+
+def _end_worker(frame: FrameType | None) -> None:
+    """SIGTERM in a worker of the pool: exit with 143, at once unless the worker holds a
+    lock of the pool (:func:`_holds_a_lock`: it would keep it held for ever); then look
+    again every :data:`RETRY_SECONDS` (SIGALRM) and exit once it has let go."""
+    if _holds_a_lock(frame):
+        signal.setitimer(signal.ITIMER_REAL, RETRY_SECONDS)
+        return
+    os._exit(128 + signal.SIGTERM)
 
 
 def _cmdline(pid: int | str) -> bytes | None:
@@ -93,32 +150,47 @@ class Signals:
     The command's process sends SIGTERM to every process below it but its own forks (the
     tasks of mrjob's local runner, the ``hadoop`` client) and unwinds, so that its
     ``with`` blocks remove what the run made. A worker that mrjob's local runner forked
-    must not be stopped while it reads from the pool's task queue or writes to its result
-    queue (a half-read message, or a lock a dead worker held, hangs the pool's
-    ``terminate()``): it ignores SIGINT (its task dies of it and the worker reports that)
-    and, on SIGTERM, which the pool's ``terminate()`` sends once it holds the task queue,
-    unwinds by ``SystemExit``, so that the result queue's lock is released on the way.
+    must not be stopped while it holds a lock of the pool's queues (a lock a dead worker
+    held, or a half-sent message, hangs the pool's ``terminate()``): it ignores SIGINT
+    (its task dies of it and the worker reports that) and, on SIGTERM, which the pool's
+    ``terminate()`` sends once it holds the task queue, exits at once unless it holds such
+    a lock, and else as soon as it has let go (:func:`_end_worker`).
     """
 
     def __init__(self) -> None:
         self.pid = os.getpid()
         self.stopping = False
+        self.lost: KeyboardInterrupt | None = None  # an interrupt Python swallowed
 
     def __enter__(self) -> None:
-        self.old = {n: signal.signal(n, self._on_signal) for n in (signal.SIGINT, signal.SIGTERM)}
+        caught = (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)
+        self.old = {n: signal.signal(n, self._on_signal) for n in caught}
+        self.old_hook = sys.unraisablehook
+        sys.unraisablehook = self._on_unraisable
 
     def __exit__(self, *exc: object) -> None:
+        sys.unraisablehook = self.old_hook
         for n, handler in self.old.items():
             signal.signal(n, handler)
 
-    def _on_signal(self, signum: int, frame: object) -> None:
+    def _on_unraisable(self, unraisable: Any) -> None:
+        """Python swallows an exception where it cannot raise it (a fork handler, a
+        ``__del__``): the interrupt is raised again at once (SIGALRM), where it can be."""
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and os.getpid() == self.pid:
+            self.lost = unraisable.exc_value
+            signal.setitimer(signal.ITIMER_REAL, RETRY_SECONDS)
+            return
+        self.old_hook(unraisable)
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         if os.getpid() != self.pid:  # a worker that mrjob's local runner forked
-            if signum == signal.SIGTERM:
-                # unwind, not die on the spot: a worker stopped inside the pool's
-                # ``with outqueue._wlock`` (sending a result) would keep that lock held,
-                # and ``terminate()`` would wait for it for ever
-                signal.signal(signum, signal.SIG_DFL)  # a second one kills at once
-                raise SystemExit(128 + signum)
+            if signum in (signal.SIGTERM, signal.SIGALRM):
+                _end_worker(frame)
+            return
+        if signum == signal.SIGALRM:  # the interrupt swallowed, again
+            lost, self.lost = self.lost, None
+            if lost is not None:
+                raise lost
             return
         if self.stopping:  # a second signal: let the first one's cleanup finish
             return

@@ -449,28 +449,64 @@ def test_an_interrupted_local_run_stops_cleanly(
     assert _processes_in(private_tmp) == []
 
 
-def _hold_then_sigterm(lock: Any) -> None:
+def _hold_then_sigterm(lock: Any, done: Any) -> None:
     """A pool worker's ``with outqueue._wlock``: SIGTERM arrives while it holds the lock."""
     with lock:
         os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(60)
+        time.sleep(0.2)
+        done.value = 1  # what the worker does under the lock after the signal
+    time.sleep(60)  # let go: SIGTERM ends it now
 
 
-def test_a_forked_worker_stopped_by_sigterm_releases_the_lock_it_holds() -> None:
+def test_a_forked_worker_stopped_by_sigterm_lets_go_of_the_lock_it_holds_first() -> None:
     # mrjob's local runner forks a multiprocessing pool; the pool's terminate() sends each
     # worker SIGTERM and then needs the result queue's write lock. A worker that died on
     # the spot while sending a result kept that lock held, and terminate() waited for ever
     # (docs/robustness.md, "Runs that fail, and interrupts"). The signal is sent here at
     # a fixed point, inside the lock, so that the test cannot pass by luck of timing.
     ctx = multiprocessing.get_context("fork")
-    lock = ctx.Lock()
+    lock, done = ctx.Lock(), ctx.Value("i", 0)
     with Signals():
-        worker = ctx.Process(target=_hold_then_sigterm, args=(lock,))
+        worker = ctx.Process(target=_hold_then_sigterm, args=(lock, done))
         worker.start()
-        worker.join(60)
-    assert worker.exitcode == 128 + signal.SIGTERM  # unwound by SystemExit, not killed
-    assert lock.acquire(timeout=10)  # the worker's `with` released it
+        worker.join(30)
+    assert worker.exitcode == 128 + signal.SIGTERM  # it exited, and was not killed
+    assert done.value == 1  # only once it had left its `with` block
+    assert lock.acquire(timeout=10)
     lock.release()
+
+
+_SIGNAL_IN_A_FORK_HANDLER = """
+import os, signal, sys
+# a fork handler registered before ccslam's, as logging's is: Ctrl-C comes while it runs
+os.register_at_fork(before=lambda: os.kill(os.getpid(), signal.SIGINT))
+import multiprocessing
+from ccslam.interrupts import Signals
+
+try:
+    with Signals():
+        worker = multiprocessing.get_context("fork").Process(target=sys.exit)
+        worker.start()
+        worker.join()
+        signal.pause()  # the interrupt, if it is raised again at all (else: the timeout)
+except KeyboardInterrupt:
+    sys.exit("interrupted at the fork")
+sys.exit("not interrupted")
+"""
+
+
+def test_an_interrupt_that_comes_while_the_process_forks_is_not_lost(tmp_path: Path) -> None:
+    # Python swallows an exception raised inside a fork handler ("Exception ignored"):
+    # a Ctrl-C that came while mrjob's pool forked its workers was lost, the command ran on
+    # and the watchdog ended it. The signal is sent from inside a fork handler, so that
+    # the test cannot pass by luck of timing; without the fix the script waits for ever.
+    script = tmp_path / "fork.py"
+    script.write_text(_SIGNAL_IN_A_FORK_HANDLER)
+    proc = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert proc.stderr.strip().splitlines()[-1] == "interrupted at the fork", proc.stderr
+    assert "Exception ignored" not in proc.stderr
 
 
 _HUNG_TERMINATE = """
