@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from ccslam.cli import main
+from ccslam.driver import counter_total
 
 pytestmark = pytest.mark.hadoop
 
@@ -145,3 +146,30 @@ def test_lines_per_map_packs_manifest_lines_into_fewer_containers_same_bytes(
         assert job1["map_tasks"] == {"planned": 6, "launched": containers}
         assert job1["reduce_tasks"] == {"planned": 2, "launched": 2}
         assert job1["counters"][0]["ccslam"]["map tasks"] == 6  # every manifest line ran
+
+
+def test_a_map_task_whose_first_attempt_dies_is_retried_and_gives_the_same_bytes(
+    cluster_env: dict[str, str],
+    small_logs: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    for key in ("CCSLAM_HADOOP_BIN", "CCSLAM_HADOOP_STREAMING_JAR", "HADOOP_CONF_DIR"):
+        monkeypatch.setenv(key, cluster_env[key])
+    # 2 robots x 2 manifest lines; the first attempt of two of the four map tasks dies
+    logs = [str(small_logs / "robot-1.jsonl"), str(small_logs / "robot-2.jsonl")]
+    common = ["--particles", "4", "--tasks-per-robot", "2", "--seed", "3"]
+    monkeypatch.setenv("CCSLAM_FAIL_FIRST_ATTEMPT", "1/1,2/0")
+    hadoop = tmp_path / "hadoop"
+    assert main(["run", *logs, "--out", str(hadoop), *common, "--runner", "hadoop"]) == 0
+    monkeypatch.delenv("CCSLAM_FAIL_FIRST_ATTEMPT")
+    inline = tmp_path / "inline"
+    assert main(["run", *logs, "--out", str(inline), *common, "--runner", "inline"]) == 0
+
+    for name in ("global_map.json", "local_maps/robot-1.json", "local_maps/robot-2.json"):
+        assert (hadoop / name).read_bytes() == (inline / name).read_bytes(), name
+    # YARN ran each of the two a second time: 4 + 2 map attempts, 2 of them failed
+    job1 = json.loads((hadoop / "run.json").read_text())["jobs"][0]
+    assert counter_total(job1["counters"], "Job Counters", "Failed map tasks") == 2
+    assert job1["map_tasks"] == {"planned": 4, "launched": 6}
+    assert job1["counters"][0]["ccslam"]["map tasks"] == 4  # each manifest line counted once
