@@ -25,20 +25,26 @@ from typing import Any
 #: the signals :class:`Signals` handles, held back while the process forks
 HANDLED = frozenset({signal.SIGINT, signal.SIGTERM})
 
-# A signal handler that raises while Python runs a fork handler (``logging``'s
-# ``_releaseLock`` after every fork) has its exception swallowed ("Exception ignored"): the
-# interrupt was lost, and the logging lock left held (seen: a pool forked by mrjob just as
-# Ctrl-C came). So SIGINT and SIGTERM are blocked before a fork and unblocked after it,
-# by handlers registered after ``logging``'s (so they run before it before a fork, and after
-# it after one). One that came meanwhile is delivered on unblocking, in a fork handler
-# still, so :class:`Signals` raises it again once Python has swallowed it; in a new worker
-# it is delivered after the worker's signal state is reset. (A thread that had blocked them
-# itself gets them unblocked after a fork.)
-os.register_at_fork(
-    before=functools.partial(signal.pthread_sigmask, signal.SIG_BLOCK, HANDLED),
-    after_in_parent=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
-    after_in_child=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
-)
+
+@functools.cache  # once a process (a forked child inherits the handlers)
+def _hold_signals_while_forking() -> None:
+    """Block SIGINT and SIGTERM while the process forks (from the first :class:`Signals` on).
+
+    A signal handler that raises while Python runs a fork handler (``logging``'s
+    ``_releaseLock`` after every fork) has its exception swallowed ("Exception ignored"):
+    the interrupt was lost, and the logging lock left held (seen: a pool forked by mrjob
+    just as Ctrl-C came). These fork handlers are registered after ``logging``'s, so they
+    block before it runs before a fork and unblock after it has run after one. A signal
+    that came meanwhile is delivered on unblocking, still in a fork handler, so
+    :class:`Signals` raises it again once Python has swallowed it; in a new worker it is
+    delivered after the worker's signal state is reset. (A thread that had blocked them
+    itself gets them unblocked after a fork.)
+    """
+    os.register_at_fork(
+        before=functools.partial(signal.pthread_sigmask, signal.SIG_BLOCK, HANDLED),
+        after_in_parent=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
+        after_in_child=functools.partial(signal.pthread_sigmask, signal.SIG_UNBLOCK, HANDLED),
+    )
 
 
 class Terminated(KeyboardInterrupt):
@@ -163,6 +169,7 @@ class Signals:
         self.lost: KeyboardInterrupt | None = None  # an interrupt Python swallowed
 
     def __enter__(self) -> None:
+        _hold_signals_while_forking()
         caught = (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)
         self.old = {n: signal.signal(n, self._on_signal) for n in caught}
         self.old_hook = sys.unraisablehook
