@@ -41,7 +41,6 @@ from ccslam.pipeline import (
     run_tasks,
 )
 from ccslam.records import Candidate, RobotLog
-from ccslam.smoothing import smooth_local_map
 
 Wire = dict[str, Any]
 
@@ -115,6 +114,11 @@ class LocalMapsJob(MRJob):
             self.increment_counter("ccslam", "landmarks", len(best.local_map.sig))
             yield robot, candidate_to_dict(best)
             return
+        # Imported here, not at the top: the smoothing pulls in scipy.sparse, about 0.4 s of
+        # CPU that each of the paper's 400 map task processes would pay for nothing
+        # (docs/hadoop.md, "Overhead cut").
+        from ccslam.smoothing import smooth_local_map
+
         smoothed, seconds = smooth_local_map(best.local_map, read_log(best.log))
         self.increment_counter("ccslam", "smoothing ms", round(1000 * seconds))
         if smoothed.refine is not None and not smoothed.refine.applied:

@@ -4,6 +4,8 @@ fed job 1's real output."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +58,17 @@ def _manifest(tmp: Path, logs: Path, tasks: int, particles: int) -> tuple[Path, 
     for r in (1, 2, 3, 4):
         files += ["--files", f"{logs / f'robot-{r}.jsonl'}#robot-{r}.jsonl"]
     return path, files
+
+
+def test_job1_module_does_not_import_scipy() -> None:
+    """Each of job 1's map task processes imports the job's module; scipy (the reducer's
+    smoothing) would cost every one of the paper's 400 task processes ~0.3 s of CPU."""
+    code = (
+        "import sys, ccslam.jobs.local_maps\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 def test_job1_on_empty_input_emits_nothing(tmp_path: Path) -> None:
