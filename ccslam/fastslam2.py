@@ -113,6 +113,10 @@ class ParticleSet:
 
 # ------------------------------------------------------------------ the filter
 
+#: resample an island when its effective sample size falls under this fraction of its
+#: particles (docs/results.md, "Particle count and resampling threshold")
+RESAMPLE_THRESHOLD = 0.5
+
 
 @dataclass(frozen=True, slots=True)
 class _Settings:
@@ -169,7 +173,7 @@ def run_filter(
     rng: np.random.Generator,
     *,
     proposal: Proposal = "fastslam2",
-    resample_threshold: float = 0.5,
+    resample_threshold: float = RESAMPLE_THRESHOLD,
     trajectory_dt: float = 1.0,
     gate: float = GATE_CHI2,
 ) -> ParticleSet:
@@ -362,7 +366,7 @@ def run_islands(
     streams: list[IslandStreams],
     *,
     proposal: Proposal = "fastslam2",
-    resample_threshold: float = 0.5,
+    resample_threshold: float = RESAMPLE_THRESHOLD,
     trajectory_dt: float = 1.0,
     gate: float = GATE_CHI2,
     memory_bytes: int = BATCH_MEMORY_BYTES,
@@ -504,7 +508,7 @@ def run_island(
     rng: np.random.Generator,
     *,
     proposal: Proposal = "fastslam2",
-    resample_threshold: float = 0.5,
+    resample_threshold: float = RESAMPLE_THRESHOLD,
     trajectory_dt: float = 1.0,
     gate: float = GATE_CHI2,
 ) -> LocalMap:

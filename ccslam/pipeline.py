@@ -43,7 +43,7 @@ import numpy as np
 
 from ccslam.align import align_pair, overlap
 from ccslam.errors import PipelineError
-from ccslam.fastslam2 import run_islands
+from ccslam.fastslam2 import RESAMPLE_THRESHOLD, run_islands
 from ccslam.islands import BATCH_MEMORY_BYTES, IslandStreams
 from ccslam.merge import merge_maps
 from ccslam.placement import place_robots
@@ -189,6 +189,7 @@ def run_tasks(
     *,
     seed: int,
     memory_bytes: int = BATCH_MEMORY_BYTES,
+    resample_threshold: float = RESAMPLE_THRESHOLD,
 ) -> Iterator[tuple[ManifestEntry, Candidate]]:
     """Job 1's map task over several manifest lines: their islands as vectorised batches.
 
@@ -197,6 +198,8 @@ def run_tasks(
     batches under ``memory_bytes`` (:func:`ccslam.fastslam2.run_islands`). Every island
     gives what it gives alone, so the candidates do not depend on how the manifest was
     split into map tasks. Yields ``(entry, candidate)`` per line as its batch finishes.
+    ``resample_threshold`` is the filter's (:func:`ccslam.fastslam2.run_islands`); the
+    jobs keep the default, a study may set another (``benchmarks/bench_study.py``).
 
     Raises
     ------
@@ -214,7 +217,13 @@ def run_tasks(
         groups.setdefault((entry.log, entry.particles_per_task), []).append(entry)
     for (name, particles), members in groups.items():
         streams = [island_streams(seed, e.robot, e.task) for e in members]
-        maps = run_islands(logs[name], particles, streams, memory_bytes=memory_bytes)
+        maps = run_islands(
+            logs[name],
+            particles,
+            streams,
+            resample_threshold=resample_threshold,
+            memory_bytes=memory_bytes,
+        )
         for entry, local_map in zip(members, maps, strict=True):
             yield entry, Candidate(task=entry.task, local_map=local_map, log=entry.log)
 
