@@ -235,14 +235,24 @@ def measure(cases: Sequence[Case], work: Path, fresh: bool) -> tuple[list[dict[s
 # ------------------------------------------------------------------ the two studies
 
 
-def island_cases(scenarios: Sequence[str], seeds: Sequence[int]) -> list[Case]:
-    """The island study: every split of :data:`ISLAND_SPLITS`, the default threshold."""
+def island_cases(
+    scenarios: Sequence[str], seeds: Sequence[int], splits: Sequence[tuple[int, int]]
+) -> list[Case]:
+    """The island study: every split given (``(M, K)``), the default threshold."""
     return [
         Case(sc, seed, m, k, RESAMPLE_THRESHOLD)
         for sc in scenarios
         for seed in seeds
-        for m, k in ISLAND_SPLITS
+        for m, k in splits
     ]
+
+
+def parse_split(text: str) -> tuple[int, int]:
+    """``"MxK"`` (map tasks a robot, particles a task) as ``(M, K)``."""
+    m, sep, k = text.partition("x")
+    if not (sep and m.isdigit() and k.isdigit() and int(m) > 0 and int(k) > 0):
+        raise argparse.ArgumentTypeError(f"a split is MxK with M, K >= 1 (as 10x10), got {text!r}")
+    return int(m), int(k)
 
 
 def particle_cases(
@@ -325,6 +335,18 @@ def main(argv: list[str]) -> int:
         metavar="SCENARIO:P,P",
         help="particles study: the P x 1 runs per scenario",
     )
+    ap.add_argument(
+        "--splits",
+        type=parse_split,
+        nargs="+",
+        default=list(ISLAND_SPLITS),
+        metavar="MxK",
+        help="islands study: the splits (default: 100x1 20x5 10x10 4x25 1x100)",
+    )
+    ap.add_argument(
+        "--block",
+        help="--write: the results file's block and the PNG's name (default: the study's)",
+    )
     ap.add_argument("--work", type=Path, default=Path("/tmp/ccslam-study"))
     ap.add_argument("--fresh", action="store_true", help="run every case, cached or not")
     ap.add_argument("--write", action="store_true", help="into docs/results.md and docs/img/")
@@ -332,7 +354,7 @@ def main(argv: list[str]) -> int:
     command = " ".join([".venv/bin/python benchmarks/bench_study.py", *argv])
     print(f"$ {command}\nload average {_loadavg()}", flush=True)
     if args.study == "islands":
-        cases = island_cases(args.scenarios, args.seeds)
+        cases = island_cases(args.scenarios, args.seeds, args.splits)
     else:
         split = {
             sc: [int(p) for p in ps.split(",")]
@@ -348,10 +370,11 @@ def main(argv: list[str]) -> int:
     text = tables(args.study, rows)
     print(f"\n{text}\n{note}")
     if args.write:
-        png = REPO / "docs" / "img" / f"study-{args.study}.png"
+        name = args.block or args.study
+        png = REPO / "docs" / "img" / f"study-{name}.png"
         plot(args.study, rows, png)
         block = f"    {command}\n\n({note})\n\n![{args.study}](img/{png.name})\n\n{text}"
-        st.write_block(REPO / "docs" / "results.md", args.study, block)
+        st.write_block(REPO / "docs" / "results.md", name, block)
         print(f"wrote docs/results.md and {png.relative_to(REPO)}")
     return 0
 

@@ -4,6 +4,7 @@ maps of ``ccslam run --runner inline``."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 from typing import Any
@@ -110,3 +111,11 @@ def test_the_study_s_pipeline_gives_the_inline_runner_s_maps(
     assert [r["refine"] for r in rows] == ["local", "none"]
     assert rows[0]["cpu_s"] >= rows[1]["cpu_s"]  # the smoothing is job 1's too
     assert all(r["rmse_master"] is not None and r["rmse_master"] < 1.0 for r in rows)
+
+
+def test_a_split_is_read_as_tasks_by_particles() -> None:
+    assert bs.parse_split("10x10") == (10, 10)
+    assert bs.parse_split("1x300") == (1, 300)
+    for bad in ("10", "0x5", "x5", "10x", "2x-1", "axb"):
+        with pytest.raises(argparse.ArgumentTypeError, match="MxK"):
+            bs.parse_split(bad)
