@@ -43,6 +43,7 @@ class _Attempt(NamedTuple):
     support: int
     residual: float | None
     detail: str
+    inliers: tuple[int, ...] = ()
 
 
 def align_pair(
@@ -82,7 +83,8 @@ def align_pair(
     def attempt(method: str) -> _Attempt:
         if method == "ransac":
             rr = ransac_align(target, source, rng, iterations=iterations, min_inliers=min_inliers)
-            return _Attempt(rr.transform, rr.cov, rr.inliers, rr.residual, rr.reason)
+            inl = tuple(int(x) for x in rr.inlier_sig)
+            return _Attempt(rr.transform, rr.cov, rr.inliers, rr.residual, rr.reason, inl)
         zr = rendezvous_align(
             target, source, window=window, sigma_range=sigma_range, sigma_bearing=sigma_bearing
         )
@@ -99,6 +101,7 @@ def align_pair(
             got.support,
             got.residual,
             reason,
+            got.inliers,
         )
 
     if ov > overlap_threshold:

@@ -128,15 +128,33 @@ def inverse(a_from_b: ArrayLike) -> FloatArray:
     return np.stack([x, y, wrap_angle(-ab[..., 2])], axis=-1)
 
 
+def compose_jacobians(a_from_b: FloatArray, b_from_c: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """First-order Jacobians ``(J_1, J_2)``, each ``(3, 3)``, of ``a_from_c = a_from_b *
+    b_from_c`` with respect to ``a_from_b`` and to ``b_from_c``:
+    ``J_1 = [[1, 0, -(R t)_y], [0, 1, (R t)_x], [0, 0, 1]]`` (``R``, the rotation of
+    ``a_from_b``; ``t``, the translation of ``b_from_c``) and ``J_2 = [[R, 0], [0, 1]]``."""
+    rt = rotate(np.float64(a_from_b[2]), b_from_c[:2])
+    j1 = np.eye(3)
+    j1[0, 2], j1[1, 2] = -rt[1], rt[0]
+    j2 = np.eye(3)
+    j2[:2, :2] = rotation(a_from_b[2])
+    return j1, j2
+
+
+def inverse_jacobian(a_from_b: FloatArray) -> FloatArray:
+    """The first-order Jacobian ``(3, 3)`` of ``b_from_a = [-R^T d, -theta]`` with respect
+    to ``a_from_b``: ``[[-R^T, [s dx - c dy, c dx + s dy]^T], [0, 0, -1]]``."""
+    c, s = math.cos(a_from_b[2]), math.sin(a_from_b[2])
+    dx, dy = float(a_from_b[0]), float(a_from_b[1])
+    return np.array([[-c, -s, s * dx - c * dy], [s, -c, c * dx + s * dy], [0.0, 0.0, -1.0]])
+
+
 def compose_with_cov(
     a_from_b: FloatArray, cov_ab: FloatArray, b_from_c: FloatArray, cov_bc: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """``a_from_c = a_from_b * b_from_c`` and its covariance, the two taken independent.
 
-    First order: ``cov = J_1 cov_ab J_1^T + J_2 cov_bc J_2^T`` with
-    ``J_1 = [[1, 0, -(R t)_y], [0, 1, (R t)_x], [0, 0, 1]]`` (``R``, the rotation of
-    ``a_from_b``; ``t``, the translation of ``b_from_c``) and
-    ``J_2 = [[R, 0], [0, 1]]``.
+    First order: ``cov = J_1 cov_ab J_1^T + J_2 cov_bc J_2^T`` (:func:`compose_jacobians`).
 
     Parameters
     ----------
@@ -147,20 +165,13 @@ def compose_with_cov(
     -------
     a_from_c : (3,); cov : (3, 3)
     """
-    rt = rotate(np.float64(a_from_b[2]), b_from_c[:2])
-    j1 = np.eye(3)
-    j1[0, 2], j1[1, 2] = -rt[1], rt[0]
-    j2 = np.eye(3)
-    j2[:2, :2] = rotation(a_from_b[2])
+    j1, j2 = compose_jacobians(a_from_b, b_from_c)
     cov = j1 @ cov_ab @ j1.T + j2 @ cov_bc @ j2.T
     return compose(a_from_b, b_from_c), 0.5 * (cov + cov.T)
 
 
 def inverse_with_cov(a_from_b: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``b_from_a`` and its covariance (first order).
-
-    ``b_from_a = [-R^T d, -theta]``; its Jacobian is
-    ``[[-R^T, [s dx - c dy, c dx + s dy]^T], [0, 0, -1]]``.
+    """``b_from_a`` and its covariance (first order, :func:`inverse_jacobian`).
 
     Parameters
     ----------
@@ -170,11 +181,7 @@ def inverse_with_cov(a_from_b: FloatArray, cov: FloatArray) -> tuple[FloatArray,
     -------
     b_from_a : (3,); cov : (3, 3)
     """
-    c, s = math.cos(a_from_b[2]), math.sin(a_from_b[2])
-    dx, dy = float(a_from_b[0]), float(a_from_b[1])
-    jac = np.array(
-        [[-c, -s, s * dx - c * dy], [s, -c, c * dx + s * dy], [0.0, 0.0, -1.0]],
-    )
+    jac = inverse_jacobian(a_from_b)
     out = jac @ cov @ jac.T
     return inverse(a_from_b), 0.5 * (out + out.T)
 

@@ -111,6 +111,17 @@ def truth_to_dict(truth: Truth) -> dict[str, Any]:
     }
 
 
+def _sightings_to_list(s: RobotSightings) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = [
+        {"t": float(t), "other": int(o), "range": float(r), "bearing": float(b), "pose": _rows(p)}
+        for t, o, r, b, p in zip(s.t, s.other, s.range, s.bearing, s.pose, strict=True)
+    ]
+    if s.pose_cov is not None:
+        for entry, c in zip(out, s.pose_cov, strict=True):
+            entry["pose_cov"] = _rows(c)
+    return out
+
+
 def local_map_to_dict(local_map: LocalMap) -> dict[str, Any]:
     """A local map as a JSON-ready dict (landmarks in the robot's own frame)."""
     lm = local_map
@@ -122,16 +133,7 @@ def local_map_to_dict(local_map: LocalMap) -> dict[str, Any]:
         "log_weight": float(lm.log_weight),
         "landmarks": _landmarks(lm.sig, lm.mean, lm.cov, ((lm.robot,),) * len(lm.sig)),
         "trajectory": _rows(lm.trajectory),
-        "sightings": [
-            {
-                "t": float(t),
-                "other": int(o),
-                "range": float(r),
-                "bearing": float(b),
-                "pose": _rows(p),
-            }
-            for t, o, r, b, p in zip(s.t, s.other, s.range, s.bearing, s.pose, strict=True)
-        ],
+        "sightings": _sightings_to_list(s),
         "counts": {k: int(v) for k, v in sorted(lm.counts.items())},
     }
     if lm.sensor is not None:
@@ -141,6 +143,8 @@ def local_map_to_dict(local_map: LocalMap) -> dict[str, Any]:
         }
     if lm.refine is not None:
         doc["refine"] = refine_summary_to_dict(lm.refine)
+    if lm.cov_joint is not None:
+        doc["landmark_cov_joint"] = _rows(lm.cov_joint)
     return doc
 
 
@@ -258,8 +262,10 @@ def _landmark_arrays(
 
 
 def _sightings(r: Reader[MapFormatError], value: Any) -> RobotSightings:
-    t, other, rng, bearing, pose = [], [], [], [], []
-    for i, raw in enumerate(r.items(value, "sightings")):
+    t, other, rng, bearing, pose, pose_cov = [], [], [], [], [], []
+    items = r.items(value, "sightings")
+    with_cov = bool(items) and "pose_cov" in r.obj(items[0], "sightings[0]")
+    for i, raw in enumerate(items):
         w = f"sightings[{i}]"
         s = r.obj(raw, w)
         t.append(r.number(*r.at(s, "t", w)))
@@ -267,7 +273,12 @@ def _sightings(r: Reader[MapFormatError], value: Any) -> RobotSightings:
         rng.append(r.number(*r.at(s, "range", w)))
         bearing.append(r.number(*r.at(s, "bearing", w)))
         pose.append(r.array(*r.at(s, "pose", w), (3,)))
+        if with_cov:  # all sightings have one, or none does
+            pose_cov.append(r.array(*r.at(s, "pose_cov", w), (3, 3)))
+        elif "pose_cov" in s:
+            raise r.fail(f"{w}.pose_cov", "must be in every sighting or in none")
     return RobotSightings(
+        pose_cov=np.asarray(pose_cov, dtype=np.float64).reshape(-1, 3, 3) if with_cov else None,
         t=np.asarray(t, dtype=np.float64),
         other=np.asarray(other, dtype=np.int64),
         range=np.asarray(rng, dtype=np.float64),
@@ -294,6 +305,7 @@ def local_map_from_dict(d: Any, source: str = "<local map>") -> LocalMap:
         )
     return LocalMap(
         robot=robot,
+        cov_joint=_cov_joint(r, doc, order),
         sig=sig[order],
         mean=mean[order],
         cov=cov[order],
@@ -304,6 +316,19 @@ def local_map_from_dict(d: Any, source: str = "<local map>") -> LocalMap:
         sensor=sensor,
         refine=_refine_summary(r, doc["refine"], "refine") if "refine" in doc else None,
     )
+
+
+def _cov_joint(r: Reader[MapFormatError], doc: Any, order: np.ndarray) -> np.ndarray | None:
+    """A local map's ``landmark_cov_joint`` (in the order of its ``landmarks``), rows and
+    columns put in the order of the sorted signatures; ``None`` when it has none."""
+    if "landmark_cov_joint" not in doc:
+        return None
+    n = 2 * order.size
+    c = r.array(doc["landmark_cov_joint"], "landmark_cov_joint", (n, n))
+    if c.shape != (n, n) or not np.allclose(c, c.T):
+        raise r.breach("landmark_cov_joint", f"must be a symmetric {n} x {n} matrix", c.shape)
+    idx = (2 * order[:, None] + np.arange(2)).ravel()
+    return c[np.ix_(idx, idx)]
 
 
 def _refine_summary(r: Reader[MapFormatError], d: Any, w: str) -> RefineSummary:
@@ -406,6 +431,7 @@ def pair_alignment_to_dict(pa: PairAlignment) -> dict[str, Any]:
         "support": int(pa.support),
         "residual": None if pa.residual is None else float(pa.residual),
         "reason": pa.reason,
+        "inliers": [int(x) for x in pa.inliers],
     }
 
 
@@ -431,6 +457,10 @@ def pair_alignment_from_dict(d: Any, source: str = "<pair alignment>") -> PairAl
         support=r.integer(*r.at(doc, "support"), lo=0),
         residual=None if residual is None else r.number(residual, "residual"),
         reason=r.string(*r.at(doc, "reason")),
+        inliers=tuple(
+            r.integer(x, f"inliers[{k}]")
+            for k, x in enumerate(r.items(doc.get("inliers", []), "inliers"))
+        ),
     )
 
 

@@ -1,21 +1,26 @@
 """Merge aligned local maps into one global map (paper eqs. 1-2 and 10-11).
 
 Each aligned robot's landmarks are moved into the global frame by its placement; the
-landmarks several robots hold (same signature) are fused in information form, which is
-eqs. 10-11 generalised to any number of estimates and independent of their order.
+landmarks several robots hold (same signature) are fused by the best linear unbiased
+estimate with their joint covariance (:mod:`ccslam.mergecov`: what the estimates share,
+through the placements and the maps' common path errors, is counted once), which is eqs.
+10-11 for independent estimates, generalised to any number of them and independent of
+their order.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 
 from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import AlignmentError
 from ccslam.geometry import rotation, wrap_angle
-from ccslam.records import GlobalMap, LocalMap, Placement
+from ccslam.mergecov import Errors, fuse, placement_errors
+from ccslam.records import GlobalMap, LocalMap, PairAlignment, Placement
 
 #: squared Mahalanobis distance beyond which two same-signature estimates conflict:
 #: chi-square with 2 degrees of freedom at 99.9 %.
@@ -94,26 +99,27 @@ def merge_maps(
     placements: Mapping[int, Placement],
     *,
     gate: float = DEFAULT_GATE,
+    pairs: Iterable[PairAlignment] | None = None,
 ) -> GlobalMap:
     """The global map: every aligned robot's landmarks in the master's frame, fused.
 
-    1. Each aligned robot's landmarks go to the global frame (:func:`transform_landmarks`:
-       eqs. 1-2 and ``R S R^T`` plus the alignment's uncertainty). A placement without a
-       covariance adds none. Unaligned robots' landmarks are left out.
+    1. Each aligned robot's landmarks go to the global frame by its placement (eqs. 1-2);
+       their errors -- the robot's own landmark errors and its placement's -- are kept over
+       the run's independent error sources (:mod:`ccslam.mergecov`), so that what two
+       estimates share (a placement fitted to the very landmarks it is fused with, a map's
+       path error common to its landmarks) is counted once. Unaligned robots' landmarks
+       are left out.
     2. The estimates of one signature are taken in order of increasing ``det(cov)`` (ties
        by robot id), so the order of ``maps`` and ``placements`` does not matter. The first
        (best-determined) starts the landmark; each next one is tested against the fusion
-       so far, ``(x - m)^T (S + C)^-1 (x - m) <= gate``: if it passes it joins, else it is a
-       conflict, dropped and counted. The joined estimates are fused in information form,
-       ``S = (sum_i S_i^-1)^-1``, ``m = S sum_i S_i^-1 m_i``: for two estimates exactly
-       eqs. 10-11 (``S = S_1 - S_1 (S_1 + S_2)^-1 S_1``, ``m = m_1 + S_1 (S_1 + S_2)^-1
-       (m_2 - m_1)``), written symmetrically in the two.
+       so far, the squared Mahalanobis distance of their difference under its covariance
+       within ``gate``: if it passes it joins, else it is a conflict, dropped and counted.
+       The joined estimates are fused by the best linear unbiased estimate with their
+       joint covariance (for independent estimates exactly eqs. 10-11, in information
+       form).
     3. ``GlobalMap.robots`` lists, per landmark, every aligned robot whose local map held
        it (the format spec's meaning), fused or dropped as a conflict alike; the conflicts
        are counted in ``conflicts``.
-
-    The fusion treats the estimates as independent; the alignment uncertainty a robot adds
-    to all its landmarks is in fact shared by them, which this ignores.
 
     Parameters
     ----------
@@ -121,6 +127,10 @@ def merge_maps(
     placements : robot id to its placement (:func:`ccslam.placement.place_robots`), one per
         map; exactly one has method ``"master"``.
     gate : squared Mahalanobis distance of a conflict (default chi-square 2 dof, 99.9 %).
+    pairs : the alignments the placements were made from: with them a placement's error
+        is its alignments', which share the landmarks they were fitted to, and each
+        follower's placement covariance in the result is that error's; without them each
+        placement is independent of everything, of its own covariance.
 
     Returns
     -------
@@ -128,29 +138,26 @@ def merge_maps(
     frame, and every placement.
     """
     master = _check_inputs(maps, placements)
-    sig, robot, mean, cov, trajectories = _in_global_frame(maps, placements)
+    for rid, m in maps.items():
+        if placements[rid].transform is not None:
+            _check_spd(rid, m)
+    errors = placement_errors(maps, placements, pairs)
+    placed = dict(placements)
+    if pairs is not None:
+        for rid, w in errors.placement.items():
+            if placed[rid].method != "master":
+                placed[rid] = dataclasses.replace(placed[rid], cov=_symmetric(w @ w.T))
+    sig, robot, mean, err, trajectories = _in_global_frame(maps, placed, errors)
     if sig.size == 0:
         return GlobalMap(
-            master,
-            sig,
-            np.zeros((0, 2)),
-            np.zeros((0, 2, 2)),
-            (),
-            dict(placements),
-            trajectories,
-            0,
+            master, sig, np.zeros((0, 2)), np.zeros((0, 2, 2)), (), placed, trajectories, 0
         )
-    usig, out_mean, out_cov, robots, conflicts = _fuse(sig, robot, mean, cov, gate)
-    return GlobalMap(
-        master,
-        usig,
-        out_mean,
-        out_cov,
-        robots,
-        dict(placements),
-        trajectories,
-        conflicts,
-    )
+    usig, out_mean, out_cov, robots, conflicts = fuse(sig, robot, mean, err, gate)
+    return GlobalMap(master, usig, out_mean, out_cov, robots, placed, trajectories, conflicts)
+
+
+def _symmetric(c: FloatArray) -> FloatArray:
+    return np.asarray(0.5 * (c + c.T), dtype=np.float64)
 
 
 def _check_inputs(maps: Mapping[int, LocalMap], placements: Mapping[int, Placement]) -> int:
@@ -170,89 +177,43 @@ def _check_inputs(maps: Mapping[int, LocalMap], placements: Mapping[int, Placeme
 
 
 def _in_global_frame(
-    maps: Mapping[int, LocalMap], placements: Mapping[int, Placement]
+    maps: Mapping[int, LocalMap], placements: Mapping[int, Placement], errors: Errors
 ) -> tuple[IntArray, IntArray, FloatArray, FloatArray, dict[int, FloatArray]]:
     """Step 1: every aligned robot's landmarks and trajectory in the global frame.
 
     Returns
     -------
     sig, robot : (N,) int64 each estimate's signature and robot, robots ascending;
-    mean : (N, 2); cov : (N, 2, 2); trajectories : robot id to its ``(T, 4)``.
+    mean : (N, 2); err : (N, 2, D) their errors over the sources; trajectories : robot id
+    to its ``(T, 4)``.
     """
     sig_parts: list[IntArray] = []
     robot_parts: list[IntArray] = []
     mean_parts: list[FloatArray] = []
-    cov_parts: list[FloatArray] = []
+    err_parts: list[FloatArray] = []
     trajectories: dict[int, FloatArray] = {}
     for rid in sorted(maps):
         pl, m = placements[rid], maps[rid]
         if pl.transform is None:
             continue
-        _check_spd(rid, m)
-        mean, cov = transform_landmarks(pl.transform, pl.cov, m.mean, m.cov)
+        mean, _ = transform_landmarks(pl.transform, None, m.mean, m.cov)
         sig_parts.append(m.sig.astype(np.int64))
         robot_parts.append(np.full(m.sig.size, rid, dtype=np.int64))
         mean_parts.append(mean)
-        cov_parts.append(cov)
+        err_parts.append(errors.landmarks(m, pl))
         trajectories[rid] = transform_trajectory(pl.transform, m.trajectory)
     if not sig_parts:
         return (
             np.zeros(0, dtype=np.int64),
             np.zeros(0, dtype=np.int64),
             np.zeros((0, 2)),
-            np.zeros((0, 2, 2)),
+            np.zeros((0, 2, errors.sources.width)),
             trajectories,
         )
     return (
         np.concatenate(sig_parts),
         np.concatenate(robot_parts),
         np.concatenate(mean_parts),
-        np.concatenate(cov_parts),
+        np.concatenate(err_parts),
         trajectories,
     )
-
-
-def _fuse(
-    sig: IntArray, robot: IntArray, mean: FloatArray, cov: FloatArray, gate: float
-) -> tuple[IntArray, FloatArray, FloatArray, tuple[tuple[int, ...], ...], int]:
-    """Steps 2-3: the estimates ``(N,)`` of each signature gated and fused.
-
-    Returns
-    -------
-    sig : (L,) sorted; mean : (L, 2); cov : (L, 2, 2); robots : per landmark, the robots
-    that held it; conflicts : estimates dropped by the gate.
-    """
-    det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
-    order = np.lexsort((robot, det, sig))
-    sig, robot, mean, cov = sig[order], robot[order], mean[order], cov[order]
-    usig, start, group_size = np.unique(sig, return_index=True, return_counts=True)
-    group = np.repeat(np.arange(usig.size), group_size)
-    rank = np.arange(sig.size) - start[group]
-    info = np.linalg.inv(cov)
-    eta = np.einsum("nab,nb->na", info, mean)
-
-    # eq. 10-11 (covariance-weighted fusion), in information form
-    first = rank == 0
-    acc_info = info[first].copy()
-    acc_eta = eta[first].copy()
-    joined = first.copy()
-    for k in range(1, int(group_size.max())):
-        at = np.flatnonzero(rank == k)
-        g = group[at]
-        s_cur = np.linalg.inv(acc_info[g])
-        m_cur = np.einsum("nab,nb->na", s_cur, acc_eta[g])
-        e = mean[at] - m_cur
-        d2 = np.einsum("na,nab,nb->n", e, np.linalg.inv(s_cur + cov[at]), e)
-        ok = d2 <= gate
-        acc_info[g[ok]] += info[at[ok]]  # one member per group at each rank: no clashes
-        acc_eta[g[ok]] += eta[at[ok]]
-        joined[at[ok]] = True
-
-    out_cov = np.linalg.inv(acc_info)
-    out_cov = 0.5 * (out_cov + np.swapaxes(out_cov, 1, 2))
-    out_mean = np.einsum("gab,gb->ga", out_cov, acc_eta)
-    robots = tuple(
-        tuple(sorted(int(x) for x in robot[a : a + n]))
-        for a, n in zip(start.tolist(), group_size.tolist(), strict=True)
-    )
-    return usig.astype(np.int64), out_mean, out_cov, robots, int(np.count_nonzero(~joined))

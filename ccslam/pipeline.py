@@ -374,4 +374,5 @@ def merge_global(
     """Job 2's reducer: place every robot through the alignment graph, then merge."""
     if master not in maps:
         raise PipelineError(f"master robot {master} is not among the robots {sorted(maps)}")
-    return merge_maps(maps, place_robots(sorted(maps), master, pairs))
+    pair_list = list(pairs)
+    return merge_maps(maps, place_robots(sorted(maps), master, pair_list), pairs=pair_list)

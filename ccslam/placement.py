@@ -28,7 +28,7 @@ def edge_cost(cov: FloatArray, lever_arm: float) -> float:
 
 
 @dataclass(frozen=True, slots=True)
-class _Edge:
+class Edge:
     """One direction of an alignment: ``robot``'s frame into ``via``'s."""
 
     cost: float
@@ -43,6 +43,11 @@ class _Edge:
     def key(self) -> tuple[float, str, int, int]:
         """Of parallel edges the least key wins: cost, then method, then ``(target, source)``."""
         return self.cost, self.method, self.target, self.source
+
+
+def pair_order(pa: PairAlignment) -> tuple[int, int, str, int, str]:
+    """The order :func:`place_robots` takes the pairs in (so that ties break alike)."""
+    return pa.target, pa.source, pa.method, pa.overlap, pa.reason
 
 
 def place_robots(
@@ -80,20 +85,19 @@ def place_robots(
     ids = sorted({int(r) for r in robots})
     if master not in ids:
         raise AlignmentError(f"place_robots: master {master} is not among the robots {ids}")
-    pair_list = sorted(
-        pairs, key=lambda pa: (pa.target, pa.source, pa.method, pa.overlap, pa.reason)
-    )
-    edges = _best_edges(pair_list, ids, lever_arm)
+    pair_list = sorted(pairs, key=pair_order)
+    edges = best_edges(pair_list, ids, lever_arm)
     placed = _shortest_paths(edges, ids, master)
     return {r: _placement(r, master, placed, edges, pair_list) for r in ids}
 
 
-def _best_edges(
+def best_edges(
     pair_list: Sequence[PairAlignment], ids: Sequence[int], lever_arm: float
-) -> dict[tuple[int, int], _Edge]:
-    """The cheapest edge for each ordered ``(via, robot)``: robot's frame into via's."""
+) -> dict[tuple[int, int], Edge]:
+    """The cheapest edge for each ordered ``(via, robot)``: robot's frame into via's (a
+    placement's path walks, from the master, the edges ``(path[i + 1], path[i])``)."""
     known = set(ids)
-    edges: dict[tuple[int, int], _Edge] = {}
+    edges: dict[tuple[int, int], Edge] = {}
     for pa in pair_list:
         if pa.target not in known or pa.source not in known:
             raise AlignmentError(
@@ -106,7 +110,7 @@ def _best_edges(
             (pa.target, pa.source, pa.transform, pa.cov),
             (pa.source, pa.target, inv_tf, inv_cov),
         ):
-            cand = _Edge(edge_cost(cov, lever_arm), pa.method, pa.target, pa.source, tf, cov, pa)
+            cand = Edge(edge_cost(cov, lever_arm), pa.method, pa.target, pa.source, tf, cov, pa)
             old = edges.get((via, robot))
             if old is None or cand.key < old.key:
                 edges[(via, robot)] = cand
@@ -114,7 +118,7 @@ def _best_edges(
 
 
 def _shortest_paths(
-    edges: Mapping[tuple[int, int], _Edge], ids: Sequence[int], master: int
+    edges: Mapping[tuple[int, int], Edge], ids: Sequence[int], master: int
 ) -> dict[int, tuple[FloatArray, FloatArray, tuple[int, ...]]]:
     """Dijkstra from the master: each reached robot's ``global_from_robot``, its covariance,
     and its path (the robot first, the master last)."""
@@ -147,7 +151,7 @@ def _placement(
     r: int,
     master: int,
     placed: Mapping[int, tuple[FloatArray, FloatArray, tuple[int, ...]]],
-    edges: Mapping[tuple[int, int], _Edge],
+    edges: Mapping[tuple[int, int], Edge],
     pair_list: Sequence[PairAlignment],
 ) -> Placement:
     """Robot ``r``'s placement: the master, reached by a path, or unaligned with the reasons."""

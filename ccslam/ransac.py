@@ -25,6 +25,7 @@ needed; and eq. 6's ``A, B, C, D`` are never defined. Instead:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,7 +35,10 @@ from ccslam.arrays import BoolArray, FloatArray, IntArray
 from ccslam.errors import AlignmentError
 from ccslam.geometry import rotate, rotation
 from ccslam.records import LocalMap
-from ccslam.rigid import CHI2_2DOF_99, coincident, mahalanobis2, refit_gated
+from ccslam.rigid import CHI2_2DOF_99, coincident, fit_sensitivity, mahalanobis2, refit_gated
+
+#: isotropic error (m) the landmark covariances leave out, added to every residual
+SIGMA_EXTRA = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,7 +162,7 @@ def ransac_align(
     confidence: float = 0.999,
     min_inliers: int = 4,
     gate: float = CHI2_2DOF_99,
-    sigma_extra: float = 0.1,
+    sigma_extra: float = SIGMA_EXTRA,
     batch: int = 64,
 ) -> RansacResult:
     """``target_from_source`` by RANSAC over the landmark signatures both maps hold.
@@ -217,7 +221,67 @@ def ransac_align(
             f"only {best_count} of {n} shared landmarks agree on one transform "
             f"(need {min_inliers})",
         )
-    return _refit(c, best_hyp, drawn, gate=gate, sigma_extra=sigma_extra, min_inliers=min_inliers)
+    res = _refit(c, best_hyp, drawn, gate=gate, sigma_extra=sigma_extra, min_inliers=min_inliers)
+    return _with_shared_errors(res, target, source, sigma_extra)
+
+
+def map_cov(m: LocalMap, idx: IntArray | None = None) -> FloatArray:
+    """A local map's landmarks' joint covariance ``(2n, 2n)`` (landmarks ``idx``, default
+    all, in that order): its ``cov_joint``, else the marginals on the diagonal blocks."""
+    rows = np.arange(m.sig.size) if idx is None else np.asarray(idx, dtype=np.int64)
+    if m.cov_joint is not None:
+        flat = (2 * rows[:, None] + np.arange(2)).ravel()
+        return np.asarray(m.cov_joint[np.ix_(flat, flat)], dtype=np.float64)
+    out = np.zeros((2 * rows.size, 2 * rows.size))
+    for a in (0, 1):
+        for b in (0, 1):
+            out[2 * np.arange(rows.size) + a, 2 * np.arange(rows.size) + b] = m.cov[rows, a, b]
+    return out
+
+
+def shared_error_terms(
+    target: LocalMap, source: LocalMap, inlier_sig: IntArray, transform: FloatArray, extra: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """How a fit over ``inlier_sig`` moves with the two maps' landmarks
+    (:func:`ccslam.rigid.fit_sensitivity`), as ``(A_t (3, 2n), A_s (3, 2n), marginal,
+    joint, extra)``: ``A`` over the inliers' coordinates in order; the parts (3, 3) of its
+    covariance that the points' marginals give (the fit's ``H^-1`` less ``extra``'s part),
+    that the maps' joint covariances give, and that ``extra`` gives."""
+    it = np.searchsorted(target.sig, inlier_sig)
+    is_ = np.searchsorted(source.sig, inlier_sig)
+    a_p, a_q, cov_extra = fit_sensitivity(
+        target.mean[it], source.mean[is_], target.cov[it], source.cov[is_],
+        transform=transform, extra=extra,
+    )  # fmt: skip
+    n = it.size
+    a_t, a_s = a_p.transpose(1, 0, 2).reshape(3, 2 * n), a_q.transpose(1, 0, 2).reshape(3, 2 * n)
+    marginal = np.einsum("kia,kab,kjb->ij", a_p, target.cov[it], a_p)
+    marginal += np.einsum("kia,kab,kjb->ij", a_q, source.cov[is_], a_q)
+    joint = a_t @ map_cov(target, it) @ a_t.T + a_s @ map_cov(source, is_) @ a_s.T
+    return a_t, a_s, marginal, joint, cov_extra
+
+
+def _with_shared_errors(
+    res: RansacResult, target: LocalMap, source: LocalMap, extra: float
+) -> RansacResult:
+    """The fit's covariance with what its inliers' errors share within each map.
+
+    The refit's ``H^-1`` takes the inliers independent; a smoothed map's landmarks share
+    its path's error (``LocalMap.cov_joint``), so the fit's error is that of the maps'
+    joint covariances through the fit (:func:`shared_error_terms`), plus what the
+    residuals said beyond the points' marginals (the inflation of :func:`scaled_cov`).
+    When both maps have joint covariances, ``sigma_extra`` (the correlated drift the
+    marginals leave out) is in them, and its part is taken out.
+    """
+    if res.transform is None or res.cov is None:
+        return res
+    if target.cov_joint is None and source.cov_joint is None:
+        return res
+    terms = shared_error_terms(target, source, res.inlier_sig, res.transform, extra)
+    cov = res.cov - terms[2] + terms[3]
+    if target.cov_joint is not None and source.cov_joint is not None:
+        cov = cov - terms[4]
+    return dataclasses.replace(res, cov=0.5 * (cov + cov.T))
 
 
 def _failed(n: int, drawn: int, reason: str) -> RansacResult:

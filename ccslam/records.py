@@ -92,7 +92,9 @@ class RobotSightings:
     ----------
     t, range, bearing : (K,) float; other : (K,) int64 the robot seen.
     pose : (K, 3) the observer's pose at ``t`` in its own local frame (from its chosen
-        particle), which the rendezvous alignment needs.
+        particle, or the smoothed path), which the rendezvous alignment needs.
+    pose_cov : (K, 3, 3) the marginal covariance of each ``pose`` (the smoothing's), or
+        ``None`` when not known.
     """
 
     t: FloatArray
@@ -100,6 +102,7 @@ class RobotSightings:
     range: FloatArray
     bearing: FloatArray
     pose: FloatArray
+    pose_cov: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,6 +150,9 @@ class LocalMap:
     sensor : the log header's sensor noise, which the rendezvous alignment needs.
     refine : what the least-squares smoothing of the chosen map did, or ``None`` when the
         map is the chosen particle's own (not smoothed).
+    cov_joint : (2L, 2L) the joint covariance of all landmarks (rows ``2i, 2i+1``: landmark
+        ``i``'s x and y; its diagonal blocks are ``cov``), from the smoothing; ``None`` when
+        only the marginals are known (the landmarks are then taken independent).
     """
 
     robot: int
@@ -159,6 +165,7 @@ class LocalMap:
     counts: Mapping[str, int] = field(default_factory=dict)
     sensor: SensorNoise | None = None
     refine: RefineSummary | None = None
+    cov_joint: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -258,6 +265,9 @@ class PairAlignment:
     support : RANSAC inliers, or rendezvous pairs / sightings used (0 when none).
     residual : RMS residual (m) of the method used, or ``None``.
     reason : why this method was chosen and, after a fallback, why the other failed.
+    inliers : RANSAC's inlier signatures, which the transform was fitted to (empty for
+        the other methods): the merge needs them to tell what the transform's error shares
+        with the two maps' landmarks (:mod:`ccslam.mergecov`).
     """
 
     target: int
@@ -269,6 +279,7 @@ class PairAlignment:
     support: int
     residual: float | None
     reason: str
+    inliers: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

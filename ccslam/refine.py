@@ -31,8 +31,9 @@ rule), else ``lambda`` grows.
 Covariances
 -----------
 At the solution the inverse of ``H`` (no damping, the robust weights of the solution)
-gives the landmarks' marginal covariances and each robot's first-pose covariance, taken
-from chunks of columns of ``H^-1`` (never the dense inverse). They are scaled by the
+gives the landmarks' marginal and joint covariances, each robot's first-pose covariance
+and the marginals of any keyframe poses asked for, taken from chunks of columns of ``H^-1``
+(never the dense inverse). They are scaled by the
 a-posteriori variance factor ``s0^2 = sum w |e|^2 / (m - n)`` (``m`` residuals, ``n``
 unknowns) when it exceeds one: when the residuals say the noise is larger than the logs'
 headers claim, the covariances say so too (an honest NEES), and never shrink below what
@@ -44,7 +45,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -77,6 +78,10 @@ class RefineResult:
     times, poses : robot id to its keyframe times ``(K,)`` and poses ``(K, 3)``.
     start_cov : robot id to the ``(3, 3)`` covariance of its first pose (zero for the anchor).
     sig : (L,) int64 ascending; landmarks : (L, 2); landmark_cov : (L, 2, 2).
+    landmark_joint_cov : (2L, 2L) the joint covariance of all landmarks (rows ``2i, 2i+1``
+        are landmark ``i``'s x and y; its diagonal blocks are ``landmark_cov``).
+    pose_cov : robot id to ``(K, 3, 3)`` marginal covariances of the keyframe poses that
+        ``refine``'s ``pose_cov_at`` asked for (zero for the anchor's fixed first pose).
     iterations : LM iterations taken; converged : the relative cost change fell below the
         tolerance within ``max_iterations``.
     cost_before, cost_after : the robust cost at the start and at the solution.
@@ -92,6 +97,7 @@ class RefineResult:
     sig: IntArray
     landmarks: FloatArray
     landmark_cov: FloatArray
+    landmark_joint_cov: FloatArray
     iterations: int
     converged: bool
     cost_before: float
@@ -99,6 +105,7 @@ class RefineResult:
     downweighted: int
     variance_factor: float
     seconds: float
+    pose_cov: Mapping[int, FloatArray] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------- the layout
@@ -364,6 +371,7 @@ def refine(
     robust: bool = True,
     max_iterations: int = 200,
     tolerance: float = 1e-8,
+    pose_cov_at: Mapping[int, IntArray] | None = None,
 ) -> RefineResult:
     """The least-squares solution of the problem restricted to ``robots`` (module docstring).
 
@@ -380,6 +388,7 @@ def refine(
     robust : Huber's kernel on the measurement factors.
     max_iterations : LM iterations at most; tolerance : the relative cost change, or the
         largest change of an unknown (m, rad), below which it stops.
+    pose_cov_at : robot id to the keyframe indices whose pose marginals to return.
 
     Returns
     -------
@@ -429,7 +438,7 @@ def refine(
                 converged = True  # no step lowers the cost: a minimum to the solver's precision
                 break
     state = _State(x, lms, parts, iterations, converged, before, cost)
-    return _finish(problem, layout, state, robust, t0)
+    return _finish(problem, layout, state, robust, t0, pose_at=dict(pose_cov_at or {}))
 
 
 class _Factor:
@@ -472,10 +481,10 @@ def _solve(a: sp.csc_matrix, b: FloatArray) -> FloatArray:
 
 
 def _covariances(
-    h: sp.csc_matrix, layout: _Layout, scale: float
-) -> tuple[FloatArray, dict[int, FloatArray]]:
-    """Landmark marginals (L, 2, 2) and first-pose covariances from columns of ``H^-1``."""
-    lu = _Factor(h, "information matrix")
+    lu: _Factor, layout: _Layout, scale: float
+) -> tuple[FloatArray, FloatArray, dict[int, FloatArray]]:
+    """Landmark marginals (L, 2, 2), the landmarks' joint covariance (2L, 2L) and
+    first-pose covariances, from columns of ``H^-1`` (``lu``, its factorisation)."""
     wanted = [layout.lm0 + np.arange(2 * layout.sig.size)]
     starts = [r for r in layout.robots if layout.pose_col[r][0] >= 0]
     wanted += [layout.pose_col[r][0] + np.arange(3) for r in starts]
@@ -503,7 +512,28 @@ def _covariances(
     for j, r in enumerate(starts):
         o = n_lm + 3 * j
         start[r] = block[o : o + 3, o : o + 3]
-    return lm_cov.reshape(-1, 2, 2), start
+    return lm_cov.reshape(-1, 2, 2), block[:n_lm, :n_lm].copy(), start
+
+
+def _pose_covariances(
+    lu: _Factor, layout: _Layout, robot: int, k: IntArray, scale: float
+) -> FloatArray:
+    """Marginal covariances ``(K, 3, 3)`` of robot's keyframe poses ``k``, from the
+    diagonal blocks of ``H^-1`` (``lu``, its factorisation; zero for a fixed pose)."""
+    first = layout.pose_col[robot][np.asarray(k, dtype=np.int64)]
+    out = np.zeros((first.size, 3, 3))
+    free = np.flatnonzero(first >= 0)
+    per = max(1, _CHUNK // 3)
+    for a in range(0, free.size, per):
+        sel = free[a : a + per]
+        cols = (first[sel][:, None] + np.arange(3)).ravel()
+        rhs = np.zeros((layout.n, cols.size))
+        rhs[cols, np.arange(cols.size)] = 1.0
+        sol = lu.solve(rhs)
+        for j, i in enumerate(sel.tolist()):
+            c = cols[3 * j : 3 * j + 3]
+            out[i] = sol[c][:, 3 * j : 3 * j + 3]
+    return 0.5 * (out + np.swapaxes(out, 1, 2)) * scale
 
 
 @dataclass(frozen=True, slots=True)
@@ -520,7 +550,13 @@ class _State:
 
 
 def _finish(
-    problem: FactorProblem, layout: _Layout, st: _State, robust: bool, t0: float
+    problem: FactorProblem,
+    layout: _Layout,
+    st: _State,
+    robust: bool,
+    t0: float,
+    *,
+    pose_at: Mapping[int, IntArray],
 ) -> RefineResult:
     h, _ = _normal_equations(st.parts, layout.n, robust)
     m = sum(p.e.size for p in st.parts)
@@ -529,7 +565,9 @@ def _finish(
         float((w * np.sum(p.e**2, axis=1)).sum()) for w, p in zip(weights, st.parts, strict=True)
     )
     s0 = weighted / max(m - layout.n, 1)
-    lm_cov, start = _covariances(h, layout, max(1.0, s0))
+    lu = _Factor(h, "information matrix")
+    lm_cov, lm_joint, start = _covariances(lu, layout, max(1.0, s0))
+    pose_cov = {r: _pose_covariances(lu, layout, r, k, max(1.0, s0)) for r, k in pose_at.items()}
     down = sum(
         int(np.count_nonzero(w < 1.0)) for w, p in zip(weights, st.parts, strict=True) if p.robust
     )
@@ -541,6 +579,7 @@ def _finish(
         sig=layout.sig,
         landmarks=st.landmarks,
         landmark_cov=lm_cov,
+        landmark_joint_cov=lm_joint,
         iterations=st.iterations,
         converged=st.converged,
         cost_before=st.cost_before,
@@ -548,4 +587,5 @@ def _finish(
         downweighted=down,
         variance_factor=s0,
         seconds=time.perf_counter() - t0,
+        pose_cov=pose_cov,
     )

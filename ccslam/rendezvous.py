@@ -29,6 +29,10 @@ covariance propagates range and bearing noise through the formulas above (Jacobi
 in ``r1, b1, r2, b2``). Every pair is combined: a robust information-weighted mean
 (circular median start, Mahalanobis gate with a robust scale; see
 ``_robust_mean_se2``), so one bad pair does not move the result.
+The pairs' covariances hold the sensor noise only, independent from pair to pair; the
+robots' own pose errors at the sightings (in each robot's frame, from its path) are one
+path's, shared by the pairs: when both maps carry the poses' covariances (a smoothed map),
+the mean's covariance adds them, bounded by the fully correlated case (``_pose_part``).
 
 Without a mutual pair, one-way sightings fix the transform when both trajectories are
 known: A seeing B at ``t`` puts B's position in A's frame, B's trajectory interpolated
@@ -328,6 +332,49 @@ def _pair_covs(
     return np.asarray(np.einsum("kai,ij,kbj->kab", jac, noise, jac), dtype=np.float64)
 
 
+def _pose_part(
+    sa: RobotSightings,
+    sb: RobotSightings,
+    *,
+    ia: IntArray,
+    jb: IntArray,
+    theta: FloatArray,
+    cov: FloatArray,
+    inl: BoolArray,
+) -> FloatArray:
+    """What the robots' own pose errors add to the mean of the pairs' estimates ``(3, 3)``.
+
+    Each pair's estimate (eqs. 7-9 as derived in the module docstring) moves with A's pose
+    at ``t1`` and B's at ``t2`` by ``J_1 = [[I, rho perp(u) - perp(R p_2)], [0, 1]]`` and
+    ``J_2 = [[-R, perp(R p_2)], [0, -1]]``; the mean ``sum_k A_k x_k`` (``A_k`` its
+    information weights) takes them with it. The pairs' pose errors are one path's, nearly
+    the same from pair to pair and of unknown correlation, so they are bounded by the
+    fully correlated case, ``K sum_k A_k P_k A_k^T`` (``K`` pairs, ``P_k`` pair ``k``'s
+    pose part): the error of one pair, not ``1/K`` of it. Zero when either map has no pose
+    covariances (the chosen particle's path).
+    """
+    if sa.pose_cov is None or sb.pose_cov is None:
+        return np.zeros((3, 3))
+    k = np.flatnonzero(inl)
+    alpha = sa.pose[ia[k], 2] + sa.bearing[ia[k]]
+    u = np.stack([np.cos(alpha), np.sin(alpha)], axis=-1)
+    rho = 0.5 * (sa.range[ia[k]] + sb.range[jb[k]])
+    rjp2 = rotate(theta[k], perp(sb.pose[jb[k], :2]))
+    j1 = np.tile(np.eye(3), (k.size, 1, 1))
+    j1[:, :2, 2] = rho[:, None] * perp(u) - rjp2
+    j2 = np.zeros((k.size, 3, 3))
+    c, s = np.cos(theta[k]), np.sin(theta[k])
+    j2[:, 0, 0], j2[:, 0, 1], j2[:, 1, 0], j2[:, 1, 1] = -c, s, -s, -c
+    j2[:, :2, 2] = rjp2
+    j2[:, 2, 2] = -1.0
+    p1, p2 = sa.pose_cov[ia[k]], sb.pose_cov[jb[k]]
+    pose = np.einsum("kai,kij,kbj->kab", j1, p1, j1) + np.einsum("kai,kij,kbj->kab", j2, p2, j2)
+    info = np.linalg.inv(cov[k])
+    a = np.einsum("ab,kbc->kac", np.linalg.inv(info.sum(axis=0)), info)
+    out = k.size * np.einsum("kai,kij,kbj->ab", a, pose, a)
+    return np.asarray(0.5 * (out + out.T), dtype=np.float64)
+
+
 def _mutual(
     target: LocalMap,
     source: LocalMap,
@@ -367,6 +414,9 @@ def _mutual(
             "the ranges)",
         )
     mean, mean_cov, inl = _robust_mean_se2(est, cov, gate)
+    mean_cov = mean_cov + _pose_part(
+        target.sightings, source.sightings, ia=ia, jb=jb, theta=theta, cov=cov, inl=inl
+    )
     # residuals: where the sightings put each robot versus where the transform puts it
     th = np.float64(mean[2])
     e_b = b_in_a[inl] - (rotate(th, b_in_b[inl]) + mean[:2])

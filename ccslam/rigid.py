@@ -253,3 +253,47 @@ def refit_gated(
         inl = new
         fit = _fit_rigid(p=p[inl], q=q[inl], sp=sp[inl], sq=sq[inl], extra=extra)
     return fit, inl
+
+
+def fit_sensitivity(
+    p: FloatArray,
+    q: FloatArray,
+    sp: FloatArray,
+    sq: FloatArray,
+    *,
+    transform: FloatArray,
+    extra: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """How the weighted rigid fit's transform moves with its points, to first order.
+
+    At the fit's solution ``sum_k G_k^T W_k e_k = 0`` (``e_k = p_k - R q_k - d``,
+    ``G_k = [I, perp(R q_k)]``, ``W_k = C_k^-1`` the inverse :func:`residual_cov`), so
+    moving the points moves the transform by ``dx = H^-1 sum_k G_k^T W_k (dp_k - R dq_k)``
+    with ``H = sum_k G_k^T W_k G_k``. Whatever the points' errors share, the transform's
+    covariance is ``A Sigma A^T`` over their joint covariance ``Sigma``; with the points
+    independent it is ``H^-1``, what the fit reports.
+
+    Parameters
+    ----------
+    p, q : (N, 2) target and source points the fit used; sp, sq : (N, 2, 2) their
+        covariances (the fit's weights).
+    transform : (3,) the fit, ``target_from_source``.
+    extra : the isotropic noise (m) the fit added to every residual.
+
+    Returns
+    -------
+    a_p, a_q : (N, 3, 2) ``dx = sum_k a_p[k] dp_k + a_q[k] dq_k``; cov_extra : (3, 3) the
+    part of the covariance that comes from ``extra`` (independent per point).
+    """
+    theta = float(transform[2])
+    cinv, _det = _inv2(residual_cov(theta, sp, sq, extra))
+    rq = rotate(np.float64(theta), q)
+    g = np.zeros((p.shape[0], 2, 3))
+    g[:, 0, 0] = g[:, 1, 1] = 1.0
+    g[:, :, 2] = perp(rq)
+    gtw = np.einsum("nai,nab->nib", g, cinv)
+    h_inv = np.linalg.inv(np.einsum("nib,nbj->ij", gtw, g))
+    a_p = np.einsum("ij,njb->nib", h_inv, gtw)
+    a_q = -a_p @ rotation(theta)
+    cov_extra = extra**2 * np.einsum("nia,nja->ij", a_p, a_p)
+    return a_p, a_q, 0.5 * (cov_extra + cov_extra.T)

@@ -8,7 +8,9 @@ path's own uncertainty out). So the reducer solves the robot's factor problem al
 (:func:`ccslam.refine.refine`: its keyframe poses and its landmarks, the first pose fixed
 at the origin of its own frame), started from the chosen particle's path and map. The
 smoothed map is the robot's frame as the whole log has it, with marginal covariances that
-include the path's uncertainty.
+include the path's uncertainty, the landmarks' joint covariance (``LocalMap.cov_joint``:
+how much of their errors the path makes common, which job 2's merge needs) and the
+covariance of the robot's pose at each of its sightings (for the rendezvous alignment).
 
 The particle's path is a good start on clean data, but not always on real data: on MRCLAM
 Dataset 7 (robot 3, 3541 keyframes) Levenberg-Marquardt from it ended in a local minimum
@@ -26,11 +28,11 @@ leaves the chosen particle's map as it was, and says why in ``LocalMap.refine``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ccslam.arrays import FloatArray
+from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import FactorError, RefineError
 from ccslam.factors import FactorProblem, build_problem, compose_chain
 from ccslam.metrics import interpolate_poses
@@ -99,10 +101,12 @@ def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap
         return _skipped(local_map, "not smoothed: the log has a single keyframe"), 0.0
     start = {rid: poses_at(local_map.trajectory, chain.t)}
     lms = {int(s): xy for s, xy in zip(local_map.sig.tolist(), local_map.mean, strict=True)}
+    at = {rid: np.searchsorted(chain.t, local_map.sightings.t)}  # sightings are keyframes
     try:
-        res, how = refine(problem, [rid], start, lms, anchor=rid), "the chosen path"
+        res = refine(problem, [rid], start, lms, anchor=rid, pose_cov_at=at)
+        how = "the chosen path"
         if res.variance_factor > SECOND_START_S0:
-            res, how = _second_start(problem, rid, start[rid][0], res)
+            res, how = _second_start(problem, rid, start[rid][0], res, at)
     except RefineError as exc:
         return _skipped(local_map, f"not smoothed: {exc}"), 0.0
     if not res.converged:
@@ -112,13 +116,25 @@ def smooth_local_map(local_map: LocalMap, robot_log: RobotLog) -> tuple[LocalMap
 
 
 def _second_start(
-    problem: FactorProblem, rid: int, first: FloatArray, res: RefineResult
+    problem: FactorProblem,
+    rid: int,
+    first: FloatArray,
+    res: RefineResult,
+    at: Mapping[int, IntArray],
 ) -> tuple[RefineResult, str]:
     """The solution from dead reckoning if it converged to a lower cost, else ``res``
-    (its time includes both solves); and which start it came from, in words."""
+    (its time includes both solves); and which start it came from, in words (``at``:
+    the keyframes whose pose covariances to return)."""
     chain = problem.chains[rid]
     start = {rid: compose_chain(chain.delta, first)}
-    other = refine(problem, [rid], start, anchor=rid, max_iterations=SECOND_START_ITERATIONS)
+    other = refine(
+        problem,
+        [rid],
+        start,
+        anchor=rid,
+        max_iterations=SECOND_START_ITERATIONS,
+        pose_cov_at=at,
+    )
     seconds = res.seconds + other.seconds
     if other.converged and other.cost_after < res.cost_after:
         return dataclasses.replace(other, seconds=seconds), "dead reckoning (lower cost)"
@@ -136,8 +152,11 @@ def _smoothed(local_map: LocalMap, res: RefineResult, how: str) -> LocalMap:
         local_map,
         mean=res.landmarks,
         cov=res.landmark_cov,
+        cov_joint=res.landmark_joint_cov,
         trajectory=np.column_stack([t, poses]),
-        sightings=RobotSightings(s.t, s.other, s.range, s.bearing, poses[at].reshape(-1, 3)),
+        sightings=RobotSightings(
+            s.t, s.other, s.range, s.bearing, poses[at].reshape(-1, 3), res.pose_cov.get(rid)
+        ),
         refine=summary_of(
             res, True, f"smoothed: its robot's least squares, first pose fixed, from {how}"
         ),
