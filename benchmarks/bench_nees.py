@@ -21,7 +21,8 @@ code's merge on the same maps). It prints, per run and then as medians over runs
   holds, that only one follower holds, and that several robots hold (with or without the
   master);
 - the median NEES of each robot's landmarks moved into the global frame, before fusion;
-- the merge's conflicts.
+- the merge's conflicts, and the merged map's scores (:func:`ccslam.metrics.score_global_map`:
+  landmark RMSE in the master's frame, shape, worst follower rotation and translation).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numpy as np
 from ccslam.geometry import between, wrap_angle
 from ccslam.mapio import read_local_map, read_truth
 from ccslam.merge import transform_landmarks
-from ccslam.metrics import landmarks_in_local_frame, nees
+from ccslam.metrics import landmarks_in_local_frame, nees, score_global_map
 from ccslam.pipeline import align_robot, merge_global
 from ccslam.placement import place_robots
 from ccslam.records import GlobalMap, LocalMap, PairAlignment, Truth
@@ -141,6 +142,12 @@ def one_run(run: Path, seed: int) -> dict[str, float]:
             fig[f"merged {g} (n)"] = float(len(by_group[g]))
             fig[f"merged {g}"] = float(np.median(by_group[g]))
     fig["conflicts"] = float(gm.conflicts)
+    score = score_global_map(gm, truth)
+    followers = [p for r, p in score.placements.items() if r != gm.master]
+    fig["score rmse master (m)"] = float(score.rmse_master or 0.0)
+    fig["score shape (m)"] = float(score.shape_rmse or 0.0)
+    fig["score worst rotation (deg)"] = max(abs(p.rotation_error) for p in followers) * 57.29578
+    fig["score worst translation (m)"] = max(p.translation_error for p in followers)
     return fig
 
 

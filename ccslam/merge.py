@@ -1,11 +1,10 @@
 """Merge aligned local maps into one global map (paper eqs. 1-2 and 10-11).
 
 Each aligned robot's landmarks are moved into the global frame by its placement; the
-landmarks several robots hold (same signature) are fused by the best linear unbiased
-estimate with their joint covariance (:mod:`ccslam.mergecov`: what the estimates share,
-through the placements and the maps' common path errors, is counted once), which is eqs.
-10-11 for independent estimates, generalised to any number of them and independent of
-their order.
+landmarks several robots hold (same signature) are fused in information form, eqs. 10-11
+generalised to any number of estimates and independent of their order, with a covariance
+that counts what the estimates share through the placements and the maps' common path
+errors (:mod:`ccslam.mergecov`).
 """
 
 from __future__ import annotations
@@ -114,9 +113,9 @@ def merge_maps(
        (best-determined) starts the landmark; each next one is tested against the fusion
        so far, the squared Mahalanobis distance of their difference under its covariance
        within ``gate``: if it passes it joins, else it is a conflict, dropped and counted.
-       The joined estimates are fused by the best linear unbiased estimate with their
-       joint covariance (for independent estimates exactly eqs. 10-11, in information
-       form).
+       The joined estimates are fused in information form (eqs. 10-11 generalised to
+       any number of estimates); the fusion's covariance is that of the same mean over
+       their joint errors, what they share counted once.
     3. ``GlobalMap.robots`` lists, per landmark, every aligned robot whose local map held
        it (the format spec's meaning), fused or dropped as a conflict alike; the conflicts
        are counted in ``conflicts``.

@@ -25,10 +25,9 @@ landmark NEES 16.4, placements' NEES 36 to 2500; ``benchmarks/bench_nees.py``).
 Fusion: the estimates of one signature are taken in order of increasing ``det(cov)``
 (ties by robot id); each next one is tested against the fusion so far by the squared
 Mahalanobis distance of their difference under its own covariance, and joins if it is
-within the gate, else it is a conflict; the joined ones are fused by the best linear
-unbiased estimate with their joint covariance ``C`` (``S = (H^T C^-1 H)^-1``,
-``m = S H^T C^-1 x``, ``H`` stacked identities): eqs. 10-11 when the estimates are
-independent.
+within the gate, else it is a conflict; the joined ones are fused by eqs. 10-11 (the
+information-weighted mean of their own covariances, as before), and the fusion's error is
+that mean of theirs, so that its covariance counts what they share (:func:`_fused`).
 """
 
 from __future__ import annotations
@@ -235,7 +234,7 @@ def fuse(
             c = dw @ dw.T
             if np.linalg.det(c) > 0.0 and float(e @ np.linalg.solve(c, e)) <= gate:
                 joined.append(k)
-                m, w = _blue(mean[joined], err[joined])
+                m, w = _fused(mean[joined], err[joined])
             else:
                 conflicts += 1
         out_mean[g] = m
@@ -251,13 +250,19 @@ def fuse(
     )
 
 
-def _blue(x: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The best linear unbiased fusion of ``x (n, 2)`` with errors ``w (n, 2, D)``: its
-    mean ``(2,)`` and error ``(2, D)``."""
-    n = x.shape[0]
-    flat = w.reshape(2 * n, -1)
-    c = flat @ flat.T
-    h = np.tile(np.eye(2), (n, 1))
-    cinv_h = np.linalg.solve(c, h)
-    gain = np.linalg.solve(h.T @ cinv_h, cinv_h.T)  # (2, 2n)
-    return gain @ x.reshape(-1), gain @ flat
+def _fused(x: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The fusion of ``x (n, 2)`` with errors ``w (n, 2, D)``: the information-weighted mean
+    of eqs. 10-11, ``m = S sum_i S_i^-1 x_i`` with ``S = (sum_i S_i^-1)^-1`` (``S_i`` each
+    one's covariance), a convex combination; its mean ``(2,)`` and error ``(2, D)``, so
+    that its covariance counts what the estimates share.
+
+    Not the best linear unbiased estimate with the joint covariance: where the estimates
+    are strongly correlated that one extrapolates (weights outside [0, 1]), and with
+    covariances that are not exact (real data) it moved MRCLAM Dataset 7's merged map's
+    shape from 0.173 to 1.217 m.
+    """
+    cov = np.einsum("nad,nbd->nab", w, w)
+    info = np.linalg.inv(cov)
+    s = np.linalg.inv(info.sum(axis=0))
+    gain = np.einsum("ab,nbc->nac", s, info)  # (n, 2, 2)
+    return np.einsum("nab,nb->a", gain, x), np.einsum("nab,nbd->ad", gain, w)
