@@ -45,12 +45,12 @@ Dataset 7's joint problem it stopped at 1.3 times the cost of the minimum that
 Covariances
 -----------
 At the solution the inverse of ``H`` (no damping, the robust weights of the solution)
-gives the landmarks' marginal covariances and each robot's first-pose covariance, taken
-from chunks of columns of ``H^-1`` (never the dense inverse). They are scaled by the
-a-posteriori variance factor ``s0^2 = sum w |e|^2 / (m - n)`` (``m`` residuals, ``n``
-unknowns) when it exceeds one: when the residuals say the noise is larger than the logs'
-headers claim, the covariances say so too (an honest NEES), and never shrink below what
-the headers promise.
+gives the landmarks' marginal and joint covariances, each robot's first-pose covariance
+and the marginals of any keyframe poses asked for (:class:`ccslam.sparselu.ScaledLU`'s
+blocks of ``H^-1``). They are scaled by the a-posteriori variance factor ``s0^2 = sum w
+|e|^2 / (m - n)`` (``m`` residuals, ``n`` unknowns) when it exceeds one: when the residuals
+say the noise is larger than the logs' headers claim, the covariances say so too (an
+honest NEES), and never shrink below what the headers promise.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -82,8 +82,6 @@ Damping = Literal["marquardt", "levenberg"]
 OdometryError = Literal["log", "additive"]
 #: the smallest lambda of Levenberg's damping
 _LEVENBERG_MIN = 1e-9
-#: columns of H^-1 taken per solve when the covariances are extracted
-_CHUNK = 64
 #: m: below it a range-bearing factor's Jacobian is taken at this range. A bearing is not
 #: defined at range 0, and 1 / r would blow the factor's information up (Dataset7: a
 #: down-weighted misread put its landmark on a keyframe's position, and the information
@@ -101,6 +99,10 @@ class RefineResult:
     times, poses : robot id to its keyframe times ``(K,)`` and poses ``(K, 3)``.
     start_cov : robot id to the ``(3, 3)`` covariance of its first pose (zero for the anchor).
     sig : (L,) int64 ascending; landmarks : (L, 2); landmark_cov : (L, 2, 2).
+    landmark_joint_cov : (2L, 2L) the joint covariance of all landmarks (rows ``2i, 2i+1``
+        are landmark ``i``'s x and y; its diagonal blocks are ``landmark_cov``).
+    pose_cov : robot id to ``(K, 3, 3)`` marginal covariances of the keyframe poses that
+        ``refine``'s ``pose_cov_at`` asked for (zero for the anchor's fixed first pose).
     iterations : LM iterations taken; converged : the relative cost change fell below the
         tolerance within ``max_iterations``.
     cost_before, cost_after : the robust cost at the start and at the solution.
@@ -116,6 +118,7 @@ class RefineResult:
     sig: IntArray
     landmarks: FloatArray
     landmark_cov: FloatArray
+    landmark_joint_cov: FloatArray
     iterations: int
     converged: bool
     cost_before: float
@@ -123,6 +126,7 @@ class RefineResult:
     downweighted: int
     variance_factor: float
     seconds: float
+    pose_cov: Mapping[int, FloatArray] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------- the layout
@@ -410,6 +414,7 @@ def refine(
     tolerance: float = 1e-8,
     damping: Damping = "levenberg",
     odometry: OdometryError = "log",
+    pose_cov_at: Mapping[int, IntArray] | None = None,
 ) -> RefineResult:
     """The least-squares solution of the problem restricted to ``robots`` (module docstring).
 
@@ -428,6 +433,7 @@ def refine(
         largest change of an unknown (m, rad), below which it stops.
     damping : how a step is damped (:data:`Damping`).
     odometry : how an odometry factor measures its error (:data:`OdometryError`).
+    pose_cov_at : robot id to the keyframe indices whose pose marginals to return.
 
     Returns
     -------
@@ -451,7 +457,7 @@ def refine(
         problem, layout, start, robust=robust, max_iterations=max_iterations,
         tolerance=tolerance, damping=damping, odometry=odometry,
     )  # fmt: skip
-    return _finish(problem, layout, state, robust, t0)
+    return _finish(problem, layout, state, robust, t0, pose_at=dict(pose_cov_at or {}))
 
 
 def _iterate(
@@ -504,26 +510,16 @@ def _iterate(
 
 
 def _covariances(
-    h: sp.csc_matrix, layout: _Layout, scale: float
-) -> tuple[FloatArray, dict[int, FloatArray]]:
-    """Landmark marginals (L, 2, 2) and first-pose covariances from columns of ``H^-1``."""
-    lu = ScaledLU(h, "information matrix")
+    lu: ScaledLU, layout: _Layout, scale: float
+) -> tuple[FloatArray, FloatArray, dict[int, FloatArray]]:
+    """Landmark marginals (L, 2, 2), the landmarks' joint covariance (2L, 2L) and
+    first-pose covariances, from columns of ``H^-1`` (``lu``, its factorisation)."""
     wanted = [layout.lm0 + np.arange(2 * layout.sig.size)]
     starts = [r for r in layout.robots if layout.pose_col[r][0] >= 0]
     wanted += [layout.pose_col[r][0] + np.arange(3) for r in starts]
-    cols = np.concatenate(wanted).astype(np.int64)
-    block = np.zeros((cols.size, cols.size))
-    for a in range(0, cols.size, _CHUNK):
-        rhs = np.zeros((layout.n, min(_CHUNK, cols.size - a)))
-        rhs[cols[a : a + _CHUNK], np.arange(rhs.shape[1])] = 1.0
-        block[:, a : a + rhs.shape[1]] = lu.solve(rhs)[cols]
-    block = 0.5 * (block + block.T) * scale
-    n_lm = 2 * layout.sig.size
-    i = np.arange(layout.sig.size)
-    lm_cov = np.zeros((i.size, 2, 2))
-    for a in (0, 1):
-        for b in (0, 1):
-            lm_cov[:, a, b] = block[2 * i + a, 2 * i + b]
+    block = lu.inverse_block(np.concatenate(wanted).astype(np.int64)) * scale
+    n_lm, i = 2 * layout.sig.size, np.arange(layout.sig.size)
+    lm_cov = block[:n_lm, :n_lm].reshape(i.size, 2, i.size, 2)[i, :, i, :]  # (L, 2, 2)
     det = lm_cov[:, 0, 0] * lm_cov[:, 1, 1] - lm_cov[:, 0, 1] ** 2
     if not np.all((lm_cov[:, 0, 0] > 0.0) & (det > 0.0)):
         bad = int(layout.sig[int(np.argmin(det))])
@@ -535,7 +531,18 @@ def _covariances(
     for j, r in enumerate(starts):
         o = n_lm + 3 * j
         start[r] = block[o : o + 3, o : o + 3]
-    return lm_cov.reshape(-1, 2, 2), start
+    return lm_cov.reshape(-1, 2, 2), block[:n_lm, :n_lm].copy(), start
+
+
+def _pose_covariances(
+    lu: ScaledLU, layout: _Layout, robot: int, k: IntArray, scale: float
+) -> FloatArray:
+    """Marginal covariances ``(K, 3, 3)`` of robot's keyframe poses ``k``, from the
+    diagonal blocks of ``H^-1`` (``lu``, its factorisation; zero for a fixed pose)."""
+    first = layout.pose_col[robot][np.asarray(k, dtype=np.int64)]
+    out, free = np.zeros((first.size, 3, 3)), first >= 0
+    out[free] = lu.inverse_diagonal_blocks(first[free], 3) * scale
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -552,7 +559,13 @@ class _State:
 
 
 def _finish(
-    problem: FactorProblem, layout: _Layout, st: _State, robust: bool, t0: float
+    problem: FactorProblem,
+    layout: _Layout,
+    st: _State,
+    robust: bool,
+    t0: float,
+    *,
+    pose_at: Mapping[int, IntArray],
 ) -> RefineResult:
     h, _ = _normal_equations(st.parts, layout.n, robust)
     m = sum(p.e.size for p in st.parts)
@@ -561,7 +574,9 @@ def _finish(
         float((w * np.sum(p.e**2, axis=1)).sum()) for w, p in zip(weights, st.parts, strict=True)
     )
     s0 = weighted / max(m - layout.n, 1)
-    lm_cov, start = _covariances(h, layout, max(1.0, s0))
+    lu = ScaledLU(h, "information matrix")
+    lm_cov, lm_joint, start = _covariances(lu, layout, max(1.0, s0))
+    pose_cov = {r: _pose_covariances(lu, layout, r, k, max(1.0, s0)) for r, k in pose_at.items()}
     down = sum(
         int(np.count_nonzero(w < 1.0)) for w, p in zip(weights, st.parts, strict=True) if p.robust
     )
@@ -573,6 +588,7 @@ def _finish(
         sig=layout.sig,
         landmarks=st.landmarks,
         landmark_cov=lm_cov,
+        landmark_joint_cov=lm_joint,
         iterations=st.iterations,
         converged=st.converged,
         cost_before=st.cost_before,
@@ -580,4 +596,5 @@ def _finish(
         downweighted=down,
         variance_factor=s0,
         seconds=time.perf_counter() - t0,
+        pose_cov=pose_cov,
     )

@@ -2,7 +2,8 @@
 
 scipy's SuperLU on the matrix scaled to a unit diagonal (``ScaledLU``): the normal
 equations of each Levenberg-Marquardt step and the information matrix whose inverse's
-columns give the marginal covariances.
+columns give the marginal covariances (``inverse_block``, ``inverse_diagonal_blocks``:
+chunks of unit right-hand sides, never the dense inverse).
 """
 
 from __future__ import annotations
@@ -11,8 +12,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ccslam.arrays import FloatArray
+from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import RefineError
+
+#: columns of A^-1 taken per solve when blocks of the inverse are extracted
+CHUNK = 64
 
 
 class ScaledLU:
@@ -48,3 +52,28 @@ class ScaledLU:
     def solve(self, b: FloatArray) -> FloatArray:
         d = self.d if b.ndim == 1 else self.d[:, None]
         return np.asarray(d * self.lu.solve(d * b), dtype=np.float64)
+
+    def inverse_block(self, cols: IntArray) -> FloatArray:
+        """``A^-1[cols][:, cols]``, symmetrised: ``(C, C)`` for ``cols`` of shape ``(C,)``."""
+        n = self.d.size
+        block = np.zeros((cols.size, cols.size))
+        for a in range(0, cols.size, CHUNK):
+            rhs = np.zeros((n, min(CHUNK, cols.size - a)))
+            rhs[cols[a : a + CHUNK], np.arange(rhs.shape[1])] = 1.0
+            block[:, a : a + rhs.shape[1]] = self.solve(rhs)[cols]
+        return 0.5 * (block + block.T)
+
+    def inverse_diagonal_blocks(self, first: IntArray, size: int) -> FloatArray:
+        """The diagonal blocks ``A^-1[f:f+size, f:f+size]`` for each ``f`` of ``first``
+        ``(K,)``: ``(K, size, size)``, symmetrised."""
+        n = self.d.size
+        out = np.zeros((first.size, size, size))
+        per = max(1, CHUNK // size)
+        for a in range(0, first.size, per):
+            cols = (first[a : a + per, None] + np.arange(size)).ravel()
+            rhs = np.zeros((n, cols.size))
+            rhs[cols, np.arange(cols.size)] = 1.0
+            sol = self.solve(rhs)[cols]
+            for j in range(cols.size // size):
+                out[a + j] = sol[size * j : size * j + size, size * j : size * j + size]
+        return 0.5 * (out + np.swapaxes(out, 1, 2))
