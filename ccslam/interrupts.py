@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import gc
 import logging  # noqa: F401 (its fork handlers must be registered before this module's)
 import os
 import shutil
@@ -18,6 +19,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -52,12 +54,14 @@ class Terminated(KeyboardInterrupt):
 
 
 def _descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (Linux ``/proc``; none where there is no ``/proc``)."""
+    """Every live process below ``pid``, exited ones not yet reaped left out (Linux
+    ``/proc``; none where there is no ``/proc``)."""
     children: dict[int, list[int]] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         with contextlib.suppress(OSError, ValueError, IndexError):
             fields = stat.read_text().rsplit(")", 1)[1].split()
-            children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+            if fields[0] != "Z":
+                children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
     found, todo = [], [pid]
     while todo:
         kids = children.get(todo.pop(), [])
@@ -68,6 +72,9 @@ def _descendants(pid: int) -> list[int]:
 
 #: how long the cleanup after a signal may take before the process exits without it
 CLEANUP_SECONDS = 30.0
+
+#: how long the processes below get to end on SIGTERM before the watchdog kills them
+KILL_AFTER_SECONDS = 2.0
 
 #: where mrjob's task wrapper script keeps its lock file, ``wrapper.lock.JOB_KEY`` (fixed)
 WRAPPER_LOCKS = Path("/tmp")
@@ -95,13 +102,39 @@ def remove_scratch() -> None:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _stop_repopulating_pools() -> None:
+    """Stop every ``multiprocessing`` pool of this process from forking new workers.
+
+    A pool's worker-handler thread replaces each worker that ends within 0.1 s: killed
+    workers came back as new forks of this multi-threaded process, which could start on a
+    lock another thread held and wait on it for ever, orphaned once this process exits.
+    The handler's state set to ``TERMINATE`` (what ``Pool.terminate`` does first) ends its
+    loop (CPython's ``multiprocessing.pool`` internals, like :func:`_holds_a_lock`).
+    """
+    from multiprocessing.pool import TERMINATE, Pool
+
+    for obj in gc.get_objects():
+        handler = getattr(obj, "_worker_handler", None) if isinstance(obj, Pool) else None
+        if handler is not None:
+            handler._state = TERMINATE
+    time.sleep(0.2)  # the handler's loop looks every 0.1 s
+
+
 def _give_up(said: str, code: int) -> None:
     """Exit now: the cleanup after a signal hung. What is left of the scratch folders is
     removed here; a half-written output folder is removed by the next run that writes it.
-    Every process below this one gets SIGTERM, the pool's workers too."""
-    for child in _descendants(os.getpid()):
-        with contextlib.suppress(OSError):
-            os.kill(child, signal.SIGTERM)
+    Every process below this one gets SIGTERM, the pool's workers too, and SIGKILL if it
+    is still there :data:`KILL_AFTER_SECONDS` later: a worker forked while another thread
+    held a lock can wait on it for ever without ever running its SIGTERM handler (seen:
+    job 2's pool forking as Ctrl-C came, its workers left orphaned on a futex)."""
+    _stop_repopulating_pools()
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for child in _descendants(os.getpid()):
+            with contextlib.suppress(OSError):
+                os.kill(child, sig)
+        deadline = time.monotonic() + KILL_AFTER_SECONDS
+        while _descendants(os.getpid()) and time.monotonic() < deadline:
+            time.sleep(0.05)
     remove_scratch()
     sys.stderr.write(f"{said} (cleanup did not finish in {CLEANUP_SECONDS:g} s)\n")
     sys.stderr.flush()
