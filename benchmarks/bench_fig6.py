@@ -19,7 +19,7 @@ and the CPU seconds of the ``ccslam run`` process tree (the wrapper of
 from the JobHistory server, job 1's map tasks (elapsed median, the map phase from the
 first task's start to the last one's end), the AppMaster's start-up, the CPU seconds of
 the containers as reaped by the NodeManager (``bench_hadoop.cpu_seconds``: other users'
-jobs at the same time count too) and the YARN applications running before the case.
+jobs at the same time count too) and the YARN applications running or waiting before the case.
 Each robot's island is also timed alone in this process (``pipeline.run_task``, CPU
 seconds) for 1 and for 25 particles: the filter's work a Hadoop container does.
 
@@ -75,6 +75,7 @@ SEED = 0
 NODES = (1, 3, 8)
 HEADING = "## The paper's Fig. 6: time against workers and nodes (evaluation issue)"
 JHS = "http://127.0.0.1:19888/ws/v1/history/mapreduce/jobs"
+RM = "http://127.0.0.1:8088"
 #: each robot's island alone: scenario -> robot -> split -> CPU seconds
 Islands = dict[str, dict[str, dict[str, float]]]
 
@@ -109,14 +110,10 @@ def run_command(logs: Path, out: Path, runner: str, tasks: int, tmp: Path) -> li
 
 
 def yarn_running() -> int:
-    """How many YARN applications are running now (``yarn application -list``)."""
-    done = subprocess.run(
-        ["yarn", "application", "-list", "-appStates", "RUNNING"],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    return sum(line.startswith("application_") for line in done.stdout.splitlines())
+    """How many YARN applications are running or waiting now (the ResourceManager's REST
+    API: what ``yarn application -list`` shows)."""
+    apps = _get(f"{RM}/ws/v1/cluster/apps?states=RUNNING,ACCEPTED")["apps"]
+    return len(_listed(apps["app"])) if apps else 0
 
 
 def map_phase(app_id: str) -> tuple[list[float], float]:
@@ -338,14 +335,11 @@ def robots_claim(model: Model, rows: list[dict[str, Any]], islands: Islands) -> 
             for runner in RUNNERS:
                 four = by.get(case_key(f"{grid}-4robots", runner, split))
                 one = by.get(case_key(f"{grid}-1robot", runner, split))
-                if four and one:
-                    add(
-                        f"measured, {runner} ({workers(runner)})",
-                        grid,
-                        split,
-                        four["wall"],
-                        one["wall"],
-                    )
+                if four is None or one is None:
+                    continue
+                for figure in ("wall", "cpu"):
+                    what = f"measured {figure}, {runner} ({workers(runner)})"
+                    add(what, grid, split, four[figure], one[figure])
             if f"{grid}-4robots" not in islands or f"{grid}-1robot" not in islands:
                 continue
             f4 = slowest_island(islands, f"{grid}-4robots", split)

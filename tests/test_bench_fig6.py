@@ -66,8 +66,12 @@ HADOOP = [
     ),
 ]
 LOCAL = [
-    _row("grid100-1robot", "local-2", "100x1", wall=50.0, job1=40.0, job2=5.0, filter_s=3.0),
-    _row("grid100-4robots", "local-2", "100x1", wall=20.0, job1=15.0, job2=3.0, filter_s=2.0),
+    _row(
+        "grid100-1robot", "local-2", "100x1", wall=50.0, cpu=4.0, job1=40.0, job2=5.0, filter_s=3.0
+    ),
+    _row(
+        "grid100-4robots", "local-2", "100x1", wall=20.0, cpu=2.0, job1=15.0, job2=3.0, filter_s=2.0
+    ),
 ]
 
 
@@ -115,8 +119,13 @@ def test_the_measured_table_has_a_cell_per_heading_and_the_hadoop_figures() -> N
 def test_the_robots_claim_compares_the_slowest_island_of_four_with_the_one() -> None:
     model = bench_fig6.fit_model(HADOOP, ISLANDS, slots=4)
     rows = {(c[0], c[2]): c for c in bench_fig6.robots_claim(model, HADOOP + LOCAL, ISLANDS)}
-    measured = rows[("measured, local-2 (2 workers)", "100x1")]
+    measured = rows[("measured wall, local-2 (2 workers)", "100x1")]
     assert measured[3:] == ["20.00", "50.00", "60.0% less"]
+    assert rows[("measured cpu, local-2 (2 workers)", "100x1")][3:] == [
+        "2.00",
+        "4.00",
+        "50.0% less",
+    ]
     alone = rows[("islands alone, side by side (slowest one)", "100x1")]
     assert alone[3:] == ["0.20", "0.40", "50.0% less"]
     # 8 nodes: 400 containers in 13 waves against 100 in 4, each 6 + 2 f seconds
