@@ -257,7 +257,7 @@ def change(new: float, old: float) -> str:
 def workers(runner: str) -> str:
     """What a runner ran on, for the table."""
     return {"inline": "1 process", "local-1": "1 worker", "local-2": "2 workers"}.get(
-        runner, "1 node (4 map slots, 2 cores)"
+        runner, "1 node: 4 map slots, 2 cores"
     )
 
 
@@ -337,7 +337,7 @@ def robots_claim(model: Model, rows: list[dict[str, Any]], islands: Islands) -> 
                 one = by.get(case_key(f"{grid}-1robot", runner, split))
                 if four is None or one is None:
                     continue
-                for figure in ("wall", "cpu"):
+                for figure in ("wall", "cpu") if runner != "hadoop" else ("wall",):
                     what = f"measured {figure}, {runner} ({workers(runner)})"
                     add(what, grid, split, four[figure], one[figure])
             if f"{grid}-4robots" not in islands or f"{grid}-1robot" not in islands:
@@ -347,7 +347,10 @@ def robots_claim(model: Model, rows: list[dict[str, Any]], islands: Islands) -> 
             one_wave = math.ceil(4 * tasks / model.slots)
             for n in (*NODES, one_wave):
                 t4, t1 = project(model, n, 4 * tasks, f4), project(model, n, tasks, f1)
-                add(f"model, {n} nodes", grid, split, t4, t1)
+                what = f"model, {n} node{'s' if n > 1 else ''}"
+                if n == one_wave:
+                    what += ": every container of the 4 robots in one wave"
+                add(what, grid, split, t4, t1)
             add("islands alone, side by side (slowest one)", grid, split, f4, f1)
     return out
 
@@ -399,7 +402,7 @@ def plot(model: Model, rows: list[dict[str, Any]], islands: Islands, png: Path) 
     import matplotlib.pyplot as plt
 
     by = {case_key(r["scenario"], r["runner"], r["split"]): r for r in rows}
-    labels = ["inline", "local\n1 worker", "local\n2 workers", "Hadoop\n1 node"]
+    labels = ["inline", "local\n1 worker", "local\n2 workers", "Hadoop 1 node\n(and model)"]
     labels += ["model\n3 nodes", "model\n8 nodes"]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, grid in zip(axes, ("grid100", "grid300"), strict=True):

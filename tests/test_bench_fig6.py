@@ -110,7 +110,7 @@ def test_the_measured_table_has_a_cell_per_heading_and_the_hadoop_figures() -> N
     widths = {line.count("|") for line in lines}
     assert widths == {17}  # 16 columns in every line
     assert (
-        "| grid100-1robot | hadoop | 1 node (4 map slots, 2 cores) | 100x1 | 4 / 100 |" in lines[2]
+        "| grid100-1robot | hadoop | 1 node: 4 map slots, 2 cores | 100x1 | 4 / 100 |" in lines[2]
     )
     assert "| 6.8 | 200.0 | 3.2 | 190.0 | 1 |" in lines[2]
     assert lines[3].endswith("|  |  |  |  |  |")  # no Hadoop figures for a local run
@@ -132,7 +132,7 @@ def test_the_robots_claim_compares_the_slowest_island_of_four_with_the_one() -> 
     eight = rows[("model, 8 nodes", "100x1")]
     assert eight[3:5] == [f"{100 + 13 * 6.4:.2f}", f"{100 + 4 * 6.8:.2f}"]
     # every container of the four robots in one wave: 100 nodes of 4 slots
-    one_wave = rows[("model, 100 nodes", "100x1")]
+    one_wave = rows[("model, 100 nodes: every container of the 4 robots in one wave", "100x1")]
     assert one_wave[3:5] == [f"{100 + 6.4:.2f}", f"{100 + 6.8:.2f}"]
 
 
