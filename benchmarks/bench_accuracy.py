@@ -25,7 +25,10 @@ import statistics
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ccslam.sim import Simulation
 
 MODES = ("none", "local", "joint")
 FIGURES = ("rmse_master", "shape_rmse", "rotation_deg", "translation_m", "median_nees")
@@ -60,7 +63,7 @@ def one_seed(args: argparse.Namespace, seed: int) -> dict[str, dict[str, float |
     if not logs.is_dir():  # a built-in scenario: this seed's world
         logs = work / "logs"
         if not (args.rejoint and logs.is_dir()):
-            _simulate(args.data, seed, logs)
+            simulate_into(args.data, seed, logs)
     runs = _runs(args, seed, logs, work)
     stick = [sys.executable, str(Path(__file__).with_name("yardstick.py")), str(logs)]
     stick += ["--ccslam-run", str(runs[-1])]
@@ -102,8 +105,9 @@ def _runs(args: argparse.Namespace, seed: int, logs: Path, work: Path) -> list[P
     return runs
 
 
-def _simulate(name: str, seed: int, logs: Path) -> None:
-    """The built-in scenario ``name`` with its seed replaced, simulated into ``logs``."""
+def simulate_into(name: str, seed: int, logs: Path) -> Simulation:
+    """The built-in scenario ``name`` with its seed replaced, simulated into ``logs``
+    (``robot-<id>.jsonl`` and ``truth.json``); the simulation itself."""
     from ccslam.logio import write_log
     from ccslam.mapio import write_truth
     from ccslam.scenario import load_scenario, with_overrides
@@ -114,6 +118,7 @@ def _simulate(name: str, seed: int, logs: Path) -> None:
     for robot_log in sim.logs:
         write_log(logs / f"robot-{robot_log.robot}.jsonl", robot_log)
     write_truth(logs / "truth.json", sim.truth)
+    return sim
 
 
 def _median(values: list[float | None]) -> float | None:

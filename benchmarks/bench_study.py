@@ -49,11 +49,12 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import study_tables as st
+from bench_accuracy import simulate_into
 
 from ccslam import defaults
 from ccslam.fastslam2 import RESAMPLE_THRESHOLD
-from ccslam.logio import read_log, write_log
-from ccslam.mapio import candidate_from_dict, candidate_to_dict, write_truth
+from ccslam.logio import read_log
+from ccslam.mapio import candidate_from_dict, candidate_to_dict
 from ccslam.metrics import ate, score_global_map, truth_in_local_frame
 from ccslam.outputs import write_bytes
 from ccslam.pipeline import (
@@ -65,8 +66,6 @@ from ccslam.pipeline import (
     run_tasks,
 )
 from ccslam.records import Candidate, GlobalMap, LocalMap, RobotLog, Truth
-from ccslam.scenario import load_scenario, with_overrides
-from ccslam.sim import simulate
 from ccslam.smoothing import smooth_local_map
 
 REPO = Path(__file__).resolve().parent.parent
@@ -106,11 +105,7 @@ class World:
 
 def make_world(scenario: str, seed: int, folder: Path) -> World:
     """``scenario`` with its seed replaced, simulated into ``folder`` and read back."""
-    sim = simulate(with_overrides(load_scenario(scenario), seed=seed))
-    folder.mkdir(parents=True, exist_ok=True)
-    for robot_log in sim.logs:
-        write_log(folder / f"robot-{robot_log.robot}.jsonl", robot_log)
-    write_truth(folder / "truth.json", sim.truth)
+    sim = simulate_into(scenario, seed, folder)
     names = [f"robot-{lg.robot}.jsonl" for lg in sim.logs]
     return World({n: read_log(folder / n) for n in names}, sim.truth)
 
