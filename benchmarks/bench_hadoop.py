@@ -160,12 +160,21 @@ def undo_cut() -> tuple[list[str], dict[str, str]]:
     return [a for kv in conf.items() for a in ("--jobconf", "=".join(kv))], env
 
 
-def one_run(side: str, tree: Path | None, tmp: Path, run_args: list[str]) -> dict[str, Any]:
-    """One ``ccslam run --runner hadoop``; its figures."""
+def one_run(
+    side: str,
+    tree: Path | None,
+    tmp: Path,
+    run_args: list[str],
+    switches: list[str] | None = None,
+) -> dict[str, Any]:
+    """One ``ccslam run --runner hadoop``; its figures. ``tree``: the ``before`` code (run
+    with this cluster's side of the cut undone), ``None`` for this checkout's;
+    ``switches``: more mrjob switches for both jobs (e.g. ``--jobconf k=v``)."""
     out, trace = tmp / f"out-{side}", tmp / f"trace-{side}.txt"
     shutil.rmtree(out, ignore_errors=True)
     trace.unlink(missing_ok=True)
     extra, env = undo_cut() if tree else ([], {})
+    extra = [*extra, *(switches or [])]
     env = {**os.environ, **env, "CCSLAM_HADOOP_TRACE": str(trace)}
     env.setdefault("CCSLAM_HADOOP_BIN", str(HH / "bin/hadoop"))
     jar = min((HH / "share/hadoop/tools/lib").glob("hadoop-streaming-*.jar"))

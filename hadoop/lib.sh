@@ -30,6 +30,12 @@ done
 # collector start faster and burn less CPU (hadoop fs -ls: 2.8 s -> 1.6 s on this machine).
 JVM_FAST="-XX:TieredStopAtLevel=1 -XX:+UseSerialGC"
 
+# With the class-data sharing archive: map it at the address it was dumped for. JDK 17.0.15
+# relocates it by default (ArchiveRelocationMode=1), which patches its pointers at every start
+# and makes its pages private: a map task's peak memory 163 -> 138 MB (docs/hadoop.md, "The
+# task JVM"). Falls back to relocating when that address is taken.
+CDS_MAP="-XX:+UnlockDiagnosticVMOptions -XX:ArchiveRelocationMode=0"
+
 # --- assembly --------------------------------------------------------------------------
 
 assemble_jars() {  # assemble_jars M2: the jars of $HADOOP_DIR/pom.xml into $HH/share/hadoop
@@ -76,7 +82,7 @@ export JAVA_HOME="\${CCSLAM_HADOOP_JAVA_HOME:-$HADOOP_JAVA}"
 # configuration (no jar holds a *-site.xml or log4j.properties) and the HDFS web apps after them.
 CP="\$HH/share/hadoop/lib/*:\$HH/share/hadoop/tools/lib/*:\$HADOOP_CONF_DIR:\$HH/share/hadoop/web"
 CDS=()
-[[ -f "\$HH/share/hadoop/cds/hadoop.jsa" ]] && CDS=(-XX:SharedArchiveFile="\$HH/share/hadoop/cds/hadoop.jsa")
+[[ -f "\$HH/share/hadoop/cds/hadoop.jsa" ]] && CDS=(-XX:SharedArchiveFile="\$HH/share/hadoop/cds/hadoop.jsa" $CDS_MAP)
 cmd="\${1:-}"; shift || true
 case "\$cmd" in
   fs|dfs)          C=org.apache.hadoop.fs.FsShell ;;

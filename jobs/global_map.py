@@ -47,6 +47,8 @@ class GlobalMapJob(MRJob):
         "stream.map.input.ignoreKey": "true",
         "mapreduce.job.reduces": "1",
         "mapreduce.job.ubertask.enable": "true",
+        # one line out per map task, as job 1's (docs/hadoop.md, "The task JVM")
+        "mapreduce.task.io.sort.mb": "1",
     }
 
     def configure_args(self) -> None:

@@ -57,6 +57,10 @@ class LocalMapsJob(MRJob):
     JOBCONF = {  # noqa: RUF012 (mrjob reads it as a class attribute)
         "mapreduce.input.lineinputformat.linespermap": "1",
         "stream.map.input.ignoreKey": "true",
+        # a map task writes one line per manifest line (a local map, kilobytes): a 1 MB
+        # sort buffer instead of Hadoop's 100 MB, which each task JVM allocates and copies
+        # into its old generation (docs/hadoop.md, "The task JVM")
+        "mapreduce.task.io.sort.mb": "1",
     }
 
     def configure_args(self) -> None:
