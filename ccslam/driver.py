@@ -117,15 +117,69 @@ class RunResult:
     skipped_records: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
 
 
-def build_library_zip(dest: Path) -> Path:
-    """Zip the ``ccslam`` package for the tasks (mrjob ``py_files``): deterministic bytes."""
+#: compiles the files named on its command line, each to a checked hash-based ``.pyc``
+#: (PEP 552: no timestamp) that names its source as the tasks import it; writes them to
+#: stdout, each after its length (8 bytes, big-endian)
+_COMPILE = """
+import importlib.util, sys
+from importlib._bootstrap_external import _code_to_hash_pyc
+for path, name in zip(sys.argv[1::2], sys.argv[2::2]):
+    with open(path, "rb") as f:
+        src = f.read()
+    code = compile(src, "ccslam.zip/" + name, "exec", dont_inherit=True)
+    pyc = _code_to_hash_pyc(code, importlib.util.source_hash(src), checked=True)
+    sys.stdout.buffer.write(len(pyc).to_bytes(8, "big") + pyc)
+"""
+
+
+def _bytecode(files: Sequence[tuple[Path, str]]) -> list[bytes]:
+    """Each file's ``.pyc`` for this interpreter, compiled in a fresh one.
+
+    In a fresh interpreter (no site, no ``PYTHON*`` variable but hash seed 0) because
+    marshal's bytes depend on the process: a string shared with a loaded module is written
+    as a reference, and a set's order follows the hash seed.
+    """
+    args = [a for path, name in files for a in (str(path), name)]
+    cmd = [sys.executable, "-S", "-s", "-B", "-c", _COMPILE, *args]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    try:
+        out = subprocess.run(
+            cmd, env=env | {"PYTHONHASHSEED": "0"}, capture_output=True, check=True
+        ).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        why = getattr(exc, "stderr", b"").decode(errors="replace").strip() or str(exc)
+        raise PipelineError(f"cannot compile the library for the tasks: {why}") from exc
+    pycs: list[bytes] = []
+    while out:
+        size = int.from_bytes(out[:8], "big")
+        pycs.append(out[8 : 8 + size])
+        out = out[8 + size :]
+    return pycs
+
+
+def build_library_zip(dest: Path, bytecode: bool = True) -> Path:
+    """Zip the ``ccslam`` package for the tasks (mrjob ``py_files``): deterministic bytes.
+
+    With ``bytecode``, beside each ``.py`` its ``.pyc`` for this interpreter (which the
+    tasks of ``--runner hadoop`` run), so that a task's zipimport loads it instead of
+    compiling the module from source (about 0.1 CPU-s per task process, docs/hadoop.md,
+    "The map task's Python"). A ``.pyc`` is checked against its source's hash; an
+    interpreter of another bytecode version ignores it and compiles the source.
+    """
     pkg = _REPO / "ccslam"
+    sources = sorted(pkg.rglob("*.py"))
+    names = [str(f.relative_to(_REPO)) for f in sources]
+    members = {name: f.read_bytes() for name, f in zip(names, sources, strict=True)}
+    if bytecode:
+        pycs = _bytecode(list(zip(sources, names, strict=True)))
+        members |= {f"{name}c": pyc for name, pyc in zip(names, pycs, strict=True)}
+    members |= {str(f.relative_to(_REPO)): f.read_bytes() for f in pkg.rglob("py.typed")}
     zpath = dest / "ccslam.zip"
     with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
-        for f in sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("py.typed")):
-            info = zipfile.ZipInfo(str(f.relative_to(_REPO)), date_time=(1980, 1, 1, 0, 0, 0))
+        for name in sorted(members):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_DEFLATED
-            zf.writestr(info, f.read_bytes())
+            zf.writestr(info, members[name])
     return zpath
 
 
@@ -340,7 +394,8 @@ def _plan(cfg: RunConfig, workdir: Path) -> _Plan:
         lg if is_uri(lg.uri) else dataclasses.replace(lg, uri=os.path.abspath(lg.uri))
         for lg in logs
     )
-    lib_zip = str(build_library_zip(workdir))
+    # the inline runner's tasks run in this process: they import no zip
+    lib_zip = str(build_library_zip(workdir, bytecode=cfg.runner != "inline"))
     return _Plan(local, master, str(manifest), str(job2_input), lib_zip, len(lines))
 
 

@@ -1,0 +1,83 @@
+"""What a map task's Python starts with on Hadoop: the library zip the driver builds (its
+bytecode, its deterministic bytes) and the environment the driver gives the tasks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+from _env import REPO
+
+from ccslam.driver import RunConfig, _runner_args, build_library_zip
+
+_BUILD = (
+    "import sys; from pathlib import Path; from ccslam.driver import build_library_zip; "
+    "build_library_zip(Path(sys.argv[1]))"
+)
+
+
+def _in_zip(zpath: Path, code: str, cwd: Path) -> str:
+    """Run ``code`` in this interpreter with the zip first on ``sys.path``, as a task does."""
+    env = {"PYTHONPATH": str(zpath), "SETUPTOOLS_USE_DISTUTILS": "stdlib"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=cwd, env=env
+    )
+    return out.stdout.strip()
+
+
+def test_library_zip_bytes_do_not_depend_on_the_building_process(tmp_path: Path) -> None:
+    """This process has imported numpy, pytest and most of ccslam; a fresh one has not:
+    marshal would write their bytecode differently, the zip must not."""
+    (tmp_path / "here").mkdir()
+    (tmp_path / "fresh").mkdir()
+    here = build_library_zip(tmp_path / "here").read_bytes()
+    subprocess.run(
+        [sys.executable, "-c", _BUILD, str(tmp_path / "fresh")],
+        check=True,
+        cwd=tmp_path,
+        env={"PYTHONHASHSEED": "123"},
+    )
+    assert (tmp_path / "fresh" / "ccslam.zip").read_bytes() == here
+
+
+def test_library_zip_holds_each_module_s_source_and_bytecode(tmp_path: Path) -> None:
+    names = set(zipfile.ZipFile(build_library_zip(tmp_path)).namelist())
+    sources = {str(p.relative_to(REPO)) for p in (REPO / "ccslam").rglob("*.py")}
+    assert sources <= names
+    assert {f"{s}c" for s in sources} <= names
+    without = set(zipfile.ZipFile(build_library_zip(tmp_path, bytecode=False)).namelist())
+    assert without == names - {f"{s}c" for s in sources}
+
+
+def test_a_task_imports_the_library_from_its_bytecode(tmp_path: Path) -> None:
+    zpath = build_library_zip(tmp_path)
+    code = (
+        "import inspect, ccslam.pipeline as p; "
+        "print(p.__file__.endswith('.pyc'), 'def run_tasks' in inspect.getsource(p))"
+    )
+    assert _in_zip(zpath, code, tmp_path) == "True True"
+
+
+def test_a_pyc_that_does_not_match_its_source_is_ignored(tmp_path: Path) -> None:
+    """The ``.pyc`` files are checked against their source's hash: a zip whose source was
+    changed after its bytecode was compiled runs the source."""
+    zpath = build_library_zip(tmp_path)
+    with zipfile.ZipFile(zpath) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    members["ccslam/defaults.py"] += b"\nCHANGED = True\n"
+    changed = tmp_path / "changed.zip"
+    with zipfile.ZipFile(changed, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    code = "import ccslam.defaults as d; print(d.__file__.endswith('.py'), d.CHANGED)"
+    assert _in_zip(changed, code, tmp_path) == "True True"
+
+
+def test_the_hadoop_tasks_get_the_zip_on_their_path_and_no_setup_wrapper() -> None:
+    args = _runner_args(RunConfig(logs=("x",), runner="hadoop"), "hdfs:///r/ccslam.zip")
+    cmdenv = {args[i + 1] for i, a in enumerate(args) if a == "--cmdenv"}
+    assert "PYTHONPATH=ccslam.zip" in cmdenv
+    assert "--py-files" not in args
+    assert args[args.index("--python-bin") + 1] == sys.executable
