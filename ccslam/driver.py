@@ -213,7 +213,8 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     side file on ``PYTHONPATH``: without ``py_files`` or bootstrap mrjob writes no setup
     wrapper, so each task process starts Python directly, not through ``sh`` and a
     lock-taking Python. On Python 3.11 the tasks' ``import distutils`` takes the standard
-    library's instead of setuptools' shim (0.15 CPU-s less per task process).
+    library's instead of setuptools' shim (0.15 CPU-s less per task process), and numpy's
+    OpenBLAS runs one thread (docs/hadoop.md, "The map task's Python").
     """
     # a failed job's temporary files hold copies of the logs: removed like a finished job's
     args = ["-r", cfg.runner, "--cleanup-on-failure", "TMP"]
@@ -229,6 +230,9 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
         args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
         if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
             args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
+        # numpy's OpenBLAS starts a thread per core at import, and its threads spin after
+        # each call: CPU that a task's tiny matrices never repay (the same bytes)
+        args += ["--cmdenv", "OPENBLAS_NUM_THREADS=1"]
         if hadoop_bin:
             args += ["--hadoop-bin", hadoop_bin]
         if jar:

@@ -81,3 +81,8 @@ def test_the_hadoop_tasks_get_the_zip_on_their_path_and_no_setup_wrapper() -> No
     assert "PYTHONPATH=ccslam.zip" in cmdenv
     assert "--py-files" not in args
     assert args[args.index("--python-bin") + 1] == sys.executable
+
+
+def test_the_hadoop_tasks_run_one_blas_thread() -> None:
+    args = _runner_args(RunConfig(logs=("x",), runner="hadoop"), "hdfs:///r/ccslam.zip")
+    assert "OPENBLAS_NUM_THREADS=1" in {args[i + 1] for i, a in enumerate(args) if a == "--cmdenv"}
