@@ -230,8 +230,8 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
         args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
         if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
             args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
-        # numpy's OpenBLAS starts a thread per core at import, and its threads spin after
-        # each call: CPU that a task's tiny matrices never repay (the same bytes)
+        # numpy's OpenBLAS starts a thread per core at import, which busy-waits for work:
+        # CPU that a task's tiny matrices never repay (the same bytes)
         args += ["--cmdenv", "OPENBLAS_NUM_THREADS=1"]
         if hadoop_bin:
             args += ["--hadoop-bin", hadoop_bin]

@@ -29,7 +29,10 @@ stands in its place. One reducer places every robot and merges (:func:`merge_glo
 
 The run's seed reaches both jobs the same way, as the ``--seed`` option.
 
-No I/O here: the jobs read the files, these functions take and return records.
+No I/O here: the jobs read the files, these functions take and return records. Job 2's
+modules (alignment, placement, merge) are imported by job 2's functions, not at the top:
+each of job 1's map task processes imports this module and needs none of them
+(docs/hadoop.md, "The map task's Python").
 """
 
 from __future__ import annotations
@@ -41,12 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccslam.align import align_pair, overlap
 from ccslam.errors import PipelineError
 from ccslam.fastslam2 import RESAMPLE_THRESHOLD, run_islands
 from ccslam.islands import BATCH_MEMORY_BYTES, IslandStreams
-from ccslam.merge import merge_maps
-from ccslam.placement import place_robots
 from ccslam.records import Candidate, GlobalMap, LocalMap, PairAlignment, RobotLog
 
 _MANIFEST_KEYS = ("robot", "task", "particles_per_task", "log")
@@ -327,6 +327,8 @@ def skip_reason(target: LocalMap, source: LocalMap) -> str | None:
     (:func:`ccslam.rendezvous.rendezvous_align`); a pair with neither fails both, so
     trying it only costs time. A pair with one shared signature is still tried.
     """
+    from ccslam.align import overlap
+
     if overlap(target, source) > 0:
         return None
     saw = np.any(target.sightings.other == source.robot)
@@ -358,6 +360,8 @@ def align_robot(
     no other. The master aligns nothing: every edge of the graph has a follower as its
     source, so the master is never one.
     """
+    from ccslam.align import align_pair
+
     if master not in maps:
         raise PipelineError(f"master robot {master} has no local map among {sorted(maps)}")
     if robot not in maps:
@@ -381,6 +385,9 @@ def merge_global(
     maps: Mapping[int, LocalMap], pairs: Iterable[PairAlignment], *, master: int
 ) -> GlobalMap:
     """Job 2's reducer: place every robot through the alignment graph, then merge."""
+    from ccslam.merge import merge_maps
+    from ccslam.placement import place_robots
+
     if master not in maps:
         raise PipelineError(f"master robot {master} is not among the robots {sorted(maps)}")
     pair_list = list(pairs)

@@ -83,6 +83,18 @@ def test_the_hadoop_tasks_get_the_zip_on_their_path_and_no_setup_wrapper() -> No
     assert args[args.index("--python-bin") + 1] == sys.executable
 
 
+def test_job1_module_imports_none_of_job2_s_modules() -> None:
+    """Each of job 1's map task processes imports the job's module: alignment, placement
+    and the merge (job 2's) would cost each of the paper's 400 of them ~0.01 CPU-s."""
+    job2 = ["align", "ransac", "rendezvous", "rigid", "placement", "merge", "mergecov"]
+    code = (
+        "import sys, ccslam.jobs.local_maps\n"
+        f"print(sorted(m for m in sys.modules if m.split('.')[-1] in {job2!r}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 def test_the_hadoop_tasks_run_one_blas_thread() -> None:
     args = _runner_args(RunConfig(logs=("x",), runner="hadoop"), "hdfs:///r/ccslam.zip")
     assert "OPENBLAS_NUM_THREADS=1" in {args[i + 1] for i, a in enumerate(args) if a == "--cmdenv"}
