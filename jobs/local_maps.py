@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import replace
@@ -131,4 +132,12 @@ class LocalMapsJob(MRJob):
 if __name__ == "__main__":
     # Ctrl-C reaches every task of the local runner: end the task without a traceback
     signal.signal(signal.SIGINT, signal.SIG_DFL)
-    LocalMapsJob.run()
+    job = LocalMapsJob()  # what LocalMapsJob.run() does, then:
+    job.execute()
+    if job.is_task():
+        # A task's output is all written: end the process without the interpreter's
+        # teardown of numpy's and mrjob's modules, about 0.04 CPU-s of each of the paper's
+        # 400 map tasks (docs/hadoop.md, "The map task's Python").
+        for stream in (job.stdout, job.stderr, sys.stdout, sys.stderr):
+            stream.flush()
+        os._exit(0)
