@@ -162,7 +162,11 @@ def test_compose_services_write_the_single_node_configuration(
         "MAPRED-SITE.XML_mapreduce.application.classpath",
         "MAPRED-SITE.XML_mapreduce.job.classloader",
     }
-    archive = " -XX:SharedArchiveFile=<home>/share/hadoop/cds/hadoop.jsa"
+    # ... mapped at its dump address (hadoop/lib.sh's CDS_MAP; docs/hadoop.md, "The task JVM")
+    archive = (
+        " -XX:SharedArchiveFile=<home>/share/hadoop/cds/hadoop.jsa"
+        " -XX:+UnlockDiagnosticVMOptions -XX:ArchiveRelocationMode=0"
+    )
     assert len(single) > 50
     for name, spec in compose_config["services"].items():
         site = _compose_site({k: str(v) for k, v in spec["environment"].items()}, tmp_path / name)
