@@ -213,8 +213,8 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
     side file on ``PYTHONPATH``: without ``py_files`` or bootstrap mrjob writes no setup
     wrapper, so each task process starts Python directly, not through ``sh`` and a
     lock-taking Python. On Python 3.11 the tasks' ``import distutils`` takes the standard
-    library's instead of setuptools' shim (0.15 CPU-s less per task process), and numpy's
-    OpenBLAS runs one thread (docs/hadoop.md, "The map task's Python").
+    library's instead of setuptools' shim (0.15 CPU-s less per task process). Every runner's
+    tasks run this process's BLAS thread count (:func:`blas_threads`).
     """
     # a failed job's temporary files hold copies of the logs: removed like a finished job's
     args = ["-r", cfg.runner, "--cleanup-on-failure", "TMP"]
@@ -230,19 +230,26 @@ def _runner_args(cfg: RunConfig, lib_zip: str) -> list[str]:
         args += ["--python-bin", sys.executable, "--no-bootstrap-mrjob"]
         if sys.version_info < (3, 12):  # 3.12 has no distutils of its own
             args += ["--cmdenv", "SETUPTOOLS_USE_DISTUTILS=stdlib"]
-        # numpy's OpenBLAS starts a thread per core at import, which busy-waits for work:
-        # CPU that a task's tiny matrices never repay (the same bytes)
-        args += ["--cmdenv", "OPENBLAS_NUM_THREADS=1"]
         if hadoop_bin:
             args += ["--hadoop-bin", hadoop_bin]
         if jar:
             args += ["--hadoop-streaming-jar", jar]
     if cfg.runner == "hadoop":
         args += ["--hadoop-tmp-dir", cfg.hadoop_tmp_dir or "hdfs:///tmp/ccslam"]
+    if cfg.runner != "inline":
+        args += ["--cmdenv", f"OPENBLAS_NUM_THREADS={blas_threads()}"]
     failing = os.environ.get(FAIL_FIRST_ATTEMPT)
     if failing:  # the test switch reaches Hadoop's tasks only through the job's environment
         args += ["--cmdenv", f"{FAIL_FIRST_ATTEMPT}={failing}"]
     return args + list(cfg.extra_args)
+
+
+def blas_threads() -> str:
+    """The BLAS thread count every task gets: this process's (1 unless the user set
+    ``OPENBLAS_NUM_THREADS``; :mod:`ccslam`): big products' bytes depend on it, and
+    numpy's OpenBLAS otherwise starts a thread per core that busy-waits in each short task
+    (docs/hadoop.md, "The map task's Python")."""
+    return os.environ.get("OPENBLAS_NUM_THREADS", "1")
 
 
 def counter_total(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:

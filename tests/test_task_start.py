@@ -3,11 +3,13 @@ bytecode, its deterministic bytes) and the environment the driver gives the task
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
+import pytest
 from _env import REPO
 
 from ccslam.driver import RunConfig, _runner_args, build_library_zip
@@ -95,6 +97,28 @@ def test_job1_module_imports_none_of_job2_s_modules() -> None:
     assert out.stdout.strip() == "[]"
 
 
-def test_the_hadoop_tasks_run_one_blas_thread() -> None:
-    args = _runner_args(RunConfig(logs=("x",), runner="hadoop"), "hdfs:///r/ccslam.zip")
-    assert "OPENBLAS_NUM_THREADS=1" in {args[i + 1] for i, a in enumerate(args) if a == "--cmdenv"}
+@pytest.mark.parametrize("runner", ["hadoop", "local"])
+def test_the_tasks_run_the_driver_s_blas_threads(
+    runner: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Big products' bytes depend on OpenBLAS's thread count: every runner's tasks get
+    the driver's, 1 unless the user set it."""
+    for value in ("1", "3"):
+        monkeypatch.setenv("OPENBLAS_NUM_THREADS", value)
+        args = _runner_args(RunConfig(logs=("x",), runner=runner), "/r/ccslam.zip")
+        cmdenv = {args[i + 1] for i, a in enumerate(args) if a == "--cmdenv"}
+        assert f"OPENBLAS_NUM_THREADS={value}" in cmdenv
+
+
+def test_importing_ccslam_sets_one_blas_thread_unless_set() -> None:
+    code = "import os, ccslam; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    for extra, want in (({}, "1"), ({"OPENBLAS_NUM_THREADS": "2"}, "2")):
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            env=env | extra,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert out.stdout.strip() == want
