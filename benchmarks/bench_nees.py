@@ -10,7 +10,10 @@ Each run's job 2 is done again here from its local maps with the ccslam it impor
 alignments of :func:`ccslam.pipeline.align_robot`, with that run's seed, then
 :func:`ccslam.pipeline.merge_global`), so that a change to the placement or the merge is
 measured without running job 1 again (``PYTHONPATH=<an older checkout>`` measures that
-code's merge on the same maps). It prints, per run and then as medians over runs:
+code's merge on the same maps). A run made with ``--refine local`` has its merged map joined
+(:mod:`ccslam.mapjoin`), as its job 2 did, unless ``--no-join`` (the merge alone, as before
+the joining; an older ccslam without the joining always merges alone). It prints, per run
+and then as medians over runs:
 
 - each local map's median landmark NEES in its own start frame (2 dof: 1.39 consistent),
   and (a smoothed map) the median absolute correlation of the x errors of two of its
@@ -21,6 +24,7 @@ code's merge on the same maps). It prints, per run and then as medians over runs
   holds, that only one follower holds, and that several robots hold (with or without the
   master);
 - the median NEES of each robot's landmarks moved into the global frame, before fusion;
+- the reducer's CPU seconds (placement, merge and joining), the joining's iterations;
 - the merge's conflicts, and the merged map's scores (:func:`ccslam.metrics.score_global_map`:
   landmark RMSE in the master's frame, shape, worst follower rotation and translation).
 """
@@ -28,8 +32,11 @@ code's merge on the same maps). It prints, per run and then as medians over runs
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import statistics
 import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -111,7 +118,14 @@ def _moved_nees(
     return out
 
 
-def one_run(run: Path, seed: int) -> dict[str, float]:
+def _joins(run: Path, allowed: bool) -> bool:
+    """Whether job 2 of ``run`` joined its maps: ``--refine local`` and a ccslam that can."""
+    info = run / "run.json"
+    refine = json.loads(info.read_text())["parameters"].get("refine") if info.exists() else None
+    return allowed and refine == "local" and "join" in inspect.signature(merge_global).parameters
+
+
+def one_run(run: Path, seed: int, *, join: bool = True) -> dict[str, float]:
     """Job 2 again on one run's local maps; every figure of the module docstring."""
     maps = {m.robot: m for m in map(read_local_map, sorted(run.glob("local_maps/*.json")))}
     truth = read_truth(run / "truth.json")
@@ -121,7 +135,10 @@ def one_run(run: Path, seed: int) -> dict[str, float]:
         for r in sorted(maps)
         for pa in align_robot(r, maps, master=master, overlap_threshold=10, seed=seed).pairs
     ]
-    gm = merge_global(maps, pairs, master=master)
+    t0 = time.process_time()
+    joined = _joins(run, join)
+    gm = merge_global(maps, pairs, master=master, **({"join": True} if joined else {}))
+    seconds = time.process_time() - t0
     fig: dict[str, float] = {}
     for rid, m in sorted(maps.items()):
         fig[f"local {rid}"] = _local_nees(m, truth)
@@ -141,6 +158,12 @@ def one_run(run: Path, seed: int) -> dict[str, float]:
         if by_group.get(g):
             fig[f"merged {g} (n)"] = float(len(by_group[g]))
             fig[f"merged {g}"] = float(np.median(by_group[g]))
+    fig["reducer cpu (s)"] = seconds
+    record = getattr(gm, "join", None)
+    if record is not None:
+        fig["join applied"] = float(record.applied)
+        fig["join iterations"] = float(record.iterations)
+        print(f"  {run}: {record.reason}")
     fig["conflicts"] = float(gm.conflicts)
     score = score_global_map(gm, truth)
     followers = [p for r, p in score.placements.items() if r != gm.master]
@@ -155,12 +178,13 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="output folders of ccslam run")
     ap.add_argument("--seeds", type=int, nargs="+", help="each run's seed (default 0, 1, ...)")
+    ap.add_argument("--no-join", action="store_true", help="merge alone, even after local")
     args = ap.parse_args(argv)
     seeds = args.seeds or list(range(len(args.runs)))
     print(f"$ {' '.join(['benchmarks/bench_nees.py', *argv])}")
     per_run = []
     for run, seed in zip(args.runs, seeds, strict=True):
-        fig = one_run(Path(run), seed)
+        fig = one_run(Path(run), seed, join=not args.no_join)
         per_run.append(fig)
         print(f"## {run} (seed {seed})")
         for k, v in fig.items():

@@ -142,8 +142,9 @@ def smoothed(
     return out, time.process_time() - cpu, time.perf_counter() - wall
 
 
-def job2(maps: Mapping[int, LocalMap], seed: int) -> GlobalMap:
-    """Job 2 without a joint refinement: every follower aligned, placed and merged."""
+def job2(maps: Mapping[int, LocalMap], seed: int, *, join: bool = False) -> GlobalMap:
+    """Job 2 without a joint refinement: every follower aligned, placed and merged, and with
+    ``join`` (``--refine local``) the merged map joined (:mod:`ccslam.mapjoin`)."""
     master = min(maps)
     pairs = [
         p
@@ -152,7 +153,7 @@ def job2(maps: Mapping[int, LocalMap], seed: int) -> GlobalMap:
             robot, maps, master=master, overlap_threshold=defaults.OVERLAP_THRESHOLD, seed=seed
         ).pairs
     ]
-    return merge_global(maps, pairs, master=master)
+    return merge_global(maps, pairs, master=master, join=join)
 
 
 def figures(global_map: GlobalMap, maps: Mapping[int, LocalMap], truth: Truth) -> dict[str, Any]:
@@ -189,7 +190,7 @@ def run_case(world: World, case: Case) -> list[dict[str, Any]]:
         {
             **settings,
             "refine": "local",
-            **figures(job2(local, case.seed), local, world.truth),
+            **figures(job2(local, case.seed, join=True), local, world.truth),
             "cpu_s": cpu + s_cpu,
             "wall_s": wall + s_wall,
         },

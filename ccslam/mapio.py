@@ -177,6 +177,8 @@ def global_map_to_dict(global_map: GlobalMap) -> dict[str, Any]:
     }
     if g.refine is not None:
         doc["refine"] = refine_summary_to_dict(g.refine)
+    if g.join is not None:
+        doc["join"] = refine_summary_to_dict(g.join)
     return doc
 
 
@@ -413,6 +415,7 @@ def global_map_from_dict(d: Any, source: str = "<global map>") -> GlobalMap:
         trajectories=trajectories,
         conflicts=r.integer(doc.get("conflicts", 0), "conflicts"),
         refine=_refine_summary(r, doc["refine"], "refine") if "refine" in doc else None,
+        join=_refine_summary(r, doc["join"], "join") if "join" in doc else None,
     )
 
 

@@ -99,6 +99,7 @@ def merge_maps(
     *,
     gate: float = DEFAULT_GATE,
     pairs: Iterable[PairAlignment] | None = None,
+    join: bool = False,
 ) -> GlobalMap:
     """The global map: every aligned robot's landmarks in the master's frame, fused.
 
@@ -130,6 +131,9 @@ def merge_maps(
         is its alignments', which share the landmarks they were fitted to, and each
         follower's placement covariance in the result is that error's; without them each
         placement is independent of everything, of its own covariance.
+    join : with ``pairs``, then join the merged map (:func:`ccslam.mapjoin.join_maps`:
+        placements and landmarks by one least squares over the maps' joint covariances)
+        when an aligned map carries ``cov_joint``; its record is ``GlobalMap.join``.
 
     Returns
     -------
@@ -137,6 +141,7 @@ def merge_maps(
     frame, and every placement.
     """
     master = _check_inputs(maps, placements)
+    pairs = None if pairs is None else list(pairs)
     for rid, m in maps.items():
         if placements[rid].transform is not None:
             _check_spd(rid, m)
@@ -151,8 +156,19 @@ def merge_maps(
         return GlobalMap(
             master, sig, np.zeros((0, 2)), np.zeros((0, 2, 2)), (), placed, trajectories, 0
         )
-    usig, out_mean, out_cov, robots, conflicts = fuse(sig, robot, mean, err, gate)
-    return GlobalMap(master, usig, out_mean, out_cov, robots, placed, trajectories, conflicts)
+    usig, out_mean, out_cov, robots, dropped = fuse(sig, robot, mean, err, gate)
+    merged = GlobalMap(
+        master, usig, out_mean, out_cov, robots, placed, trajectories, int(dropped.sum())
+    )
+    if not join or pairs is None:
+        return merged
+    # here, not at the top: job 1's map tasks import this module and must not load scipy
+    from ccslam.mapjoin import join_maps
+
+    gone: dict[int, list[int]] = {}
+    for r, s in zip(robot[dropped].tolist(), sig[dropped].tolist(), strict=True):
+        gone.setdefault(r, []).append(s)
+    return join_maps(maps, merged, gone, pairs)
 
 
 def _symmetric(c: FloatArray) -> FloatArray:

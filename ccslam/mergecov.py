@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccslam.arrays import FloatArray, IntArray
+from ccslam.arrays import BoolArray, FloatArray, IntArray
 from ccslam.geometry import compose_jacobians, inverse, inverse_jacobian, rotation
 from ccslam.placement import best_edges, pair_order
 from ccslam.ransac import SIGMA_EXTRA, map_cov, shared_error_terms
@@ -207,7 +207,7 @@ def _hop(
 
 def fuse(
     sig: IntArray, robot: IntArray, mean: FloatArray, err: FloatArray, gate: float
-) -> tuple[IntArray, FloatArray, FloatArray, tuple[tuple[int, ...], ...], int]:
+) -> tuple[IntArray, FloatArray, FloatArray, tuple[tuple[int, ...], ...], BoolArray]:
     """The estimates ``(N,)`` of each signature gated and fused (module docstring).
 
     Parameters
@@ -218,13 +218,14 @@ def fuse(
     Returns
     -------
     sig : (G,) sorted; mean : (G, 2); cov : (G, 2, 2); robots : per landmark, the robots
-    that held it; conflicts : estimates dropped by the gate.
+    that held it; dropped : (N,) the estimates the gate dropped (conflicts).
     """
     cov = np.einsum("nad,nbd->nab", err, err)
     det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
     order = np.lexsort((robot, det, sig))
     usig, start, size = np.unique(sig[order], return_index=True, return_counts=True)
-    out_mean, out_cov, robots, conflicts = np.zeros((usig.size, 2)), [], [], 0
+    out_mean, out_cov, robots = np.zeros((usig.size, 2)), [], []
+    dropped = np.zeros(sig.size, dtype=bool)
     for g, (a, n) in enumerate(zip(start.tolist(), size.tolist(), strict=True)):
         idx = order[a : a + n]
         joined = [int(idx[0])]
@@ -236,7 +237,7 @@ def fuse(
                 joined.append(k)
                 m, w = _fused(mean[joined], err[joined])
             else:
-                conflicts += 1
+                dropped[k] = True
         out_mean[g] = m
         out_cov.append(w @ w.T)
         robots.append(tuple(sorted(int(x) for x in robot[idx])))
@@ -246,7 +247,7 @@ def fuse(
         out_mean,
         0.5 * (c + np.swapaxes(c, 1, 2)),
         tuple(robots),
-        conflicts,
+        dropped,
     )
 
 

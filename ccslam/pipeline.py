@@ -378,10 +378,17 @@ def align_robot(
 
 
 def merge_global(
-    maps: Mapping[int, LocalMap], pairs: Iterable[PairAlignment], *, master: int
+    maps: Mapping[int, LocalMap],
+    pairs: Iterable[PairAlignment],
+    *,
+    master: int,
+    join: bool = False,
 ) -> GlobalMap:
-    """Job 2's reducer: place every robot through the alignment graph, then merge."""
+    """Job 2's reducer: place every robot through the alignment graph, then merge; with
+    ``join`` (``--refine local``) the merged map is then joined over the local maps' joint
+    covariances (:mod:`ccslam.mapjoin`)."""
     if master not in maps:
         raise PipelineError(f"master robot {master} is not among the robots {sorted(maps)}")
     pair_list = list(pairs)
-    return merge_maps(maps, place_robots(sorted(maps), master, pair_list), pairs=pair_list)
+    placements = place_robots(sorted(maps), master, pair_list)
+    return merge_maps(maps, placements, pairs=pair_list, join=join)

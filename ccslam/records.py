@@ -297,6 +297,8 @@ class GlobalMap:
     conflicts : same-signature pairs that failed the merge's Mahalanobis gate.
     refine : what the joint least-squares refinement did, or ``None`` when the map is the
         merge's (not refined).
+    join : what the map joining did (:mod:`ccslam.mapjoin`), or ``None`` when it was not
+        tried.
     """
 
     master: int
@@ -308,3 +310,4 @@ class GlobalMap:
     trajectories: Mapping[int, FloatArray]
     conflicts: int = 0
     refine: RefineSummary | None = None
+    join: RefineSummary | None = None

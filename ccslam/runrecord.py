@@ -36,8 +36,9 @@ def versions() -> dict[str, str]:
 def refinement_info(result: RunResult) -> dict[str, Any]:
     """``run.json``'s ``refinement``: what each least-squares refinement did, and its time.
 
-    ``local``: robot id to its local map's smoothing (``null`` when not run); ``joint``:
-    the merged map's refinement; ``*_seconds``: the solvers' time summed over reducers.
+    ``local``: robot id to its local map's smoothing (``null`` when not run); ``join``:
+    the map joining of job 2 (``--refine local``, :mod:`ccslam.mapjoin`); ``joint``: the
+    merged map's refinement; ``*_seconds``: the solvers' time summed over reducers.
     """
     counters = [c for job in result.jobs for c in job.counters]
     return {
@@ -46,6 +47,11 @@ def refinement_info(result: RunResult) -> dict[str, Any]:
             for r, m in sorted(result.local_maps.items())
         },
         "local_seconds": counter_total(counters, "ccslam", "smoothing ms") / 1000.0,
+        "join": (
+            None
+            if result.global_map.join is None
+            else refine_summary_to_dict(result.global_map.join)
+        ),
         "joint": (
             None
             if result.global_map.refine is None

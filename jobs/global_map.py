@@ -3,7 +3,8 @@ local map reaches every task once, as side files (``--local-maps``: job 1's outp
 Each map task aligns its follower against the master's map and the other robots' maps it
 can align with (the others are skipped: counter ``pairs skipped``) and emits only those
 alignments, with a record of each skipped pair; one reducer places every robot, merges the
-maps and (with ``--refine joint``) refines the merged map over every robot's log
+maps, joins them over their joint covariances (with ``--refine local``,
+:mod:`ccslam.mapjoin`) or (with ``--refine joint``) refines the merged map over every robot's log
 (:mod:`ccslam.joint`), the logs reaching it as files shipped beside the task (``--log
 NAME``, their names there).
 """
@@ -103,7 +104,8 @@ class GlobalMapJob(MRJob):
 
     def reducer(self, key: str, parts: Iterable[Wire]) -> Iterator[tuple[str, Any]]:
         pairs = [pair_alignment_from_dict(p) for part in parts for p in part["pairs"]]
-        global_map = merge_global(self._maps, pairs, master=self.options.master)
+        join = self.options.refine == "local"  # joint refines today's merge (unjoined)
+        global_map = merge_global(self._maps, pairs, master=self.options.master, join=join)
         if self.options.refine == "joint":
             logs = {lg.robot: lg for lg in (read_log(name) for name in self.options.log)}
             global_map, seconds = refine_global_map(global_map, logs)

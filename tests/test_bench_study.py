@@ -106,7 +106,8 @@ def test_the_study_s_pipeline_gives_the_inline_runner_s_maps(
         args = ["--particles", "6", "--tasks-per-robot", "2", "--seed", "5", "--refine", refine]
         assert main(["run", str(small_logs), "--out", str(out), "--runner", "inline", *args]) == 0
         text = (out / "global_map.json").read_text()
-        assert dumps(global_map_to_dict(bs.job2(maps, 5))) == text
+        job2 = bs.job2(maps, 5, join=refine == "local")
+        assert dumps(global_map_to_dict(job2)) == text
     rows = bs.run_case(world, bs.Case("small-4robots", 5, 2, 3, 0.5))
     assert [r["refine"] for r in rows] == ["local", "none"]
     assert rows[0]["cpu_s"] >= rows[1]["cpu_s"]  # the smoothing is job 1's too

@@ -148,7 +148,7 @@ def test_job2_on_small_4robots_skips_nothing_and_gives_what_every_pair_gives(
             maps[int(json.loads(robot))] = candidate_from_dict(json.loads(wire)).local_map
     kw = {"master": 1, "overlap_threshold": 10, "seed": 0}
     every = [p for r in (2, 3, 4) for p in align_robot(r, maps, every_pair=True, **kw).pairs]
-    assert doc == global_map_to_dict(merge_global(maps, every, master=1))
+    assert doc == global_map_to_dict(merge_global(maps, every, master=1, join=True))
 
 
 def test_job2_skips_robots_that_share_nothing_and_places_them_through_the_master(

@@ -11,7 +11,7 @@ from ccslam.fastslam2 import run_islands
 from ccslam.geometry import between, wrap_angle
 from ccslam.mapio import local_map_from_dict, local_map_to_dict
 from ccslam.mergecov import sqrt_psd
-from ccslam.metrics import landmarks_in_local_frame, nees
+from ccslam.metrics import landmarks_in_local_frame, nees, score_global_map
 from ccslam.pipeline import align_robot, island_streams, merge_global
 from ccslam.records import GlobalMap, LocalMap
 from ccslam.rigid import fit_rigid_weighted, fit_sensitivity
@@ -38,14 +38,15 @@ def _maps(name: str, seed: int) -> dict[int, LocalMap]:
     return out
 
 
-def _merged(name: str, seed: int) -> GlobalMap:
+def _merged(name: str, seed: int, *, join: bool = False) -> GlobalMap:
+    """Job 2: the merge alone, or (``join``, as ``--refine local`` does) joined."""
     maps = _maps(name, seed)
     pairs = [
         p
         for r in sorted(maps)
         for p in align_robot(r, maps, master=MASTER, overlap_threshold=10, seed=seed).pairs
     ]
-    return merge_global(maps, pairs, master=MASTER)
+    return merge_global(maps, pairs, master=MASTER, join=join)
 
 
 def _median_nees(gm: GlobalMap, name: str, seed: int) -> float:
@@ -113,24 +114,48 @@ def test_sqrt_psd_is_a_square_root_even_when_singular() -> None:
     np.testing.assert_allclose(root @ root.T, c, atol=1e-12)
 
 
-def test_placements_are_honest_over_seeds() -> None:
+@pytest.mark.parametrize("join", [False, True])
+def test_placements_are_honest_over_seeds(join: bool) -> None:
     """Each follower's placement against the truth: NEES (3 dof, median 2.37 when honest)
     within what an honest covariance gives, where the alignment's own H^-1 of independent
-    landmarks gave a median over 5 and rendezvous over 100."""
+    landmarks gave a median over 5 and rendezvous over 100; merged alone or joined."""
     values = [
         v
         for seed in SEEDS
-        for v in _placement_nees(_merged("small-4robots", seed), "small-4robots", seed)
+        for v in _placement_nees(_merged("small-4robots", seed, join=join), "small-4robots", seed)
     ]
     assert len(values) == 3 * len(SEEDS)
     assert 0.3 < float(np.median(values)) < 4.0
 
 
 @pytest.mark.slow
-def test_the_merged_map_is_consistent_on_a_wide_world_over_seeds() -> None:
+@pytest.mark.parametrize("join", [False, True])
+def test_the_merged_map_is_consistent_on_a_wide_world_over_seeds(join: bool) -> None:
     """``--refine local`` on grid100-4robots: the merged map's median landmark NEES over
-    seeds lies in [1, 4] (it was 16 with the estimates taken independent)."""
+    seeds lies in [1, 4] (it was 16 with the estimates taken independent), merged alone or
+    joined."""
     med = [
-        _median_nees(_merged("grid100-4robots", seed), "grid100-4robots", seed) for seed in SEEDS
+        _median_nees(_merged("grid100-4robots", seed, join=join), "grid100-4robots", seed)
+        for seed in SEEDS
     ]
     assert 1.0 <= float(np.median(med)) <= 4.0, med
+
+
+def _shape(gm: GlobalMap, name: str, seed: int) -> float:
+    score = score_global_map(gm, _sim(name, seed).truth)
+    assert score.shape_rmse is not None
+    return float(score.shape_rmse)
+
+
+def test_joining_sharpens_the_fused_shape_on_a_small_world_over_seeds() -> None:
+    """small-4robots, seeds 0-2: the joined map's shape (landmark RMSE after a best rigid
+    fit) is below the merge's on every seed and a fifth below it in the median (the
+    bench's runs: 0.039 -> 0.027 m, the optimum's 0.027), and the joining ran."""
+    merged = [_shape(_merged("small-4robots", s), "small-4robots", s) for s in SEEDS]
+    joined_maps = [_merged("small-4robots", s, join=True) for s in SEEDS]
+    for gm in joined_maps:
+        assert gm.join is not None
+        assert gm.join.applied, gm.join.reason
+    joined = [_shape(gm, "small-4robots", s) for gm, s in zip(joined_maps, SEEDS, strict=True)]
+    assert all(j < m for j, m in zip(joined, merged, strict=True)), (joined, merged)
+    assert float(np.median(joined)) < 0.8 * float(np.median(merged)), (joined, merged)
