@@ -18,6 +18,7 @@ import numpy as np
 from ccslam.arrays import FloatArray, IntArray
 from ccslam.errors import AlignmentError
 from ccslam.geometry import rotation, wrap_angle
+from ccslam.mapjoin import join_maps
 from ccslam.mergecov import Errors, fuse, placement_errors
 from ccslam.records import GlobalMap, LocalMap, PairAlignment, Placement
 
@@ -162,9 +163,6 @@ def merge_maps(
     )
     if not join or pairs is None:
         return merged
-    # here, not at the top: job 1's map tasks import this module and must not load scipy
-    from ccslam.mapjoin import join_maps
-
     gone: dict[int, list[int]] = {}
     for r, s in zip(robot[dropped].tolist(), sig[dropped].tolist(), strict=True):
         gone.setdefault(r, []).append(s)
