@@ -225,18 +225,28 @@ def one_run(
     return figs
 
 
+def medians(figs: list[dict[str, Any]]) -> dict[str, float]:
+    """Each figure's median over runs (the maps' bytes left out)."""
+    return {k: statistics.median(f[k] for f in figs) for k in figs[0] if k != "maps"}
+
+
+def bytes_verdict(runs: dict[str, list[dict[str, Any]]]) -> str:
+    """Whether every run, of every side, gave the same maps' bytes."""
+    every = [f["maps"] for figs in runs.values() for f in figs]
+    return f"maps' bytes: {'identical' if all(m == every[0] for m in every) else 'DIFFER'}"
+
+
 def summary(runs: dict[str, list[dict[str, Any]]]) -> None:
     """Medians per side, and whether both sides gave the same maps' bytes."""
     for side, figs in runs.items():
         if figs:
-            med = {k: statistics.median(f[k] for f in figs) for k in figs[0] if k != "maps"}
+            med = medians(figs)
             print(
                 f"median {side} ({len(figs)} runs): wall {med['wall']:.0f} s, cpu containers "
                 f"{med['containers']:.0f} s, daemons {med['daemons']:.0f} s, client "
                 f"{med['client']:.0f} s, hadoop calls besides jar {med['calls']:.0f}"
             )
-    every = [f["maps"] for figs in runs.values() for f in figs]
-    print(f"maps' bytes: {'identical' if all(m == every[0] for m in every) else 'DIFFER'}")
+    print(bytes_verdict(runs))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
@@ -132,14 +131,13 @@ def main(argv: list[str] | None = None) -> int:
                 runs[label].append(one_variant(label, label.split("+"), tmp, run_args))
     print("medians:")
     for label, figs in runs.items():
-        med = {k: statistics.median(f[k] for f in figs) for k in figs[0] if k != "maps"}
+        med = bh.medians(figs)
         print(
             f"{label} ({len(figs)} runs): wall {med['wall']:.1f} s, containers "
             f"{med['containers']:.1f} CPU-s, map task cpu {med['task_cpu']:.3f} s, "
             f"gc {med['task_gc']:.3f} s, peak {med['peak_mb']:.0f} MB"
         )
-    every = [f["maps"] for figs in runs.values() for f in figs]
-    print(f"maps' bytes: {'identical' if all(m == every[0] for m in every) else 'DIFFER'}")
+    print(bh.bytes_verdict(runs))
     return 0
 
 
