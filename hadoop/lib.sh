@@ -31,9 +31,10 @@ done
 JVM_FAST="-XX:TieredStopAtLevel=1 -XX:+UseSerialGC"
 
 # With the class-data sharing archive: map it at the address it was dumped for. JDK 17.0.15
-# relocates it by default (ArchiveRelocationMode=1), which patches its pointers at every start
-# and makes its pages private: a map task's peak memory 163 -> 138 MB (docs/hadoop.md, "The
-# task JVM"). Falls back to relocating when that address is taken.
+# relocates it by default (ArchiveRelocationMode=1, so that its address is randomised), which
+# patches its pointers at every start and makes its pages private: a map task's peak memory
+# 163 -> 138 MB (docs/hadoop.md, "The task JVM"). These JVMs give up that randomisation of the
+# archive's address; a JVM relocates anyway when the address is taken.
 CDS_MAP="-XX:+UnlockDiagnosticVMOptions -XX:ArchiveRelocationMode=0"
 
 # --- assembly --------------------------------------------------------------------------
