@@ -253,9 +253,8 @@ def blas_threads() -> str:
 
 
 def counter_total(counters: list[dict[str, dict[str, int]]], group: str, name: str) -> int:
-    """A counter summed over the counter dicts of a job's steps (0 when absent)."""
-    """A counter summed over the steps; Hadoop names some groups with a trailing blank
-    (``"Job Counters "``)."""
+    """A counter summed over the counter dicts of a job's steps (0 when absent); Hadoop
+    names some groups with a trailing blank (``"Job Counters "``)."""
     return sum(v.get(name, 0) for c in counters for g, v in c.items() if g.strip() == group)
 
 
